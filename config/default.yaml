@@ -1,0 +1,51 @@
+# grasp-daemon config.  `grasp-daemon check-config config/default.yaml` checks it.
+# Swap the detector by changing one line: `detector: pca` -> `detector: haf`.
+
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
+  connect: []
+  multicast_scouting: false
+
+keys:
+  frames: camera/rgbd
+  grasps: grasp_daemon/grasps
+  executions: grasp_daemon/executions
+  status: grasp_daemon/status
+  errors: grasp_daemon/errors
+  alive: grasp_daemon/alive
+
+background: mog2
+segmentation: tabletop
+detector: pca
+executor: publish
+
+# Parameters per stage kind and plugin; only the selected plugin's are used,
+# every listed one is checked.
+params:
+  background:
+    mog2:
+      dilate_px: 7
+  segmentation:
+    tabletop:
+      zmin: 0.01
+      zmax: 0.5
+      th_points: 50
+  detector:
+    pca:
+      margin: 0.01
+
+gripper:
+  max_opening: 0.08    # m
+  finger_depth: 0.04   # m
+
+# Always applied after the detector: nothing outside this box is published.
+grasp_filter:
+  workspace_min: [0.2, -0.5, 0.55]
+  workspace_max: [1.0, 0.5, 1.2]
+  max_opening: 0.08
+  max_approach_angle_deg: 30
+
+max_poses: 10
+status_period_s: 1.0
+min_valid_depth: 0.05

@@ -1,0 +1,196 @@
+"""The ``grasp-daemon`` command line."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+
+import click
+
+from grasp_daemon.config import ConfigError, DaemonConfig, ZenohSettings, load_and_resolve, load_config
+
+DEFAULT_CONFIG = "config/default.yaml"
+
+
+def _setup_logging(level: str) -> None:
+    logging.basicConfig(level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+def client_settings(config: DaemonConfig, connect: tuple[str, ...], listen: tuple[str, ...]) -> ZenohSettings:
+    """Zenoh settings for a tool that talks to the daemon: connect where the daemon listens,
+    unless endpoints are given."""
+    if connect or listen:
+        return ZenohSettings(mode="peer", connect=list(connect), listen=list(listen), multicast_scouting=False)
+    daemon = config.zenoh
+    targets = [endpoint.replace("0.0.0.0", "127.0.0.1") for endpoint in daemon.listen] or daemon.connect
+    return ZenohSettings(mode="peer", connect=targets, multicast_scouting=daemon.multicast_scouting)
+
+
+def _config_or_exit(path: str | None) -> DaemonConfig:
+    if path is None:
+        return DaemonConfig()
+    try:
+        return load_config(path)
+    except ConfigError as exc:
+        raise click.ClickException(str(exc)) from None
+
+
+config_option = click.option(
+    "--config", "config_path", type=click.Path(dir_okay=False), default=None,
+    help="daemon config whose zenoh settings and keys to use",
+)
+connect_option = click.option("--connect", multiple=True, help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+listen_option = click.option("--listen", multiple=True, help="Zenoh endpoint to listen on")
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--log-level", default="info", type=click.Choice(["debug", "info", "warning", "error"]), show_default=True)
+@click.version_option(package_name="grasp-daemon")
+def main(log_level: str) -> None:
+    """Grasp poses for unseen objects from RGB-D frames over Zenoh."""
+    _setup_logging(log_level)
+
+
+@main.command()
+@click.option("--config", "config_path", required=True, type=click.Path(dir_okay=False))
+def run(config_path: str) -> None:
+    """Run the daemon until SIGTERM; SIGHUP reloads the config."""
+    from grasp_daemon.daemon import Daemon
+
+    try:
+        daemon = Daemon.from_config_file(config_path)
+    except ConfigError as exc:
+        raise click.ClickException(str(exc)) from None
+    daemon.run()
+
+
+@main.command("check-config")
+@click.argument("path", type=click.Path(dir_okay=False))
+def check_config(path: str) -> None:
+    """Check a config: every problem names the file, the field and what is wrong."""
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+
+    try:
+        resolved = load_and_resolve(path, registered_stages(make_plugin_manager()))
+    except ConfigError as exc:
+        click.echo(str(exc), err=True)
+        sys.exit(1)
+    stages = ", ".join(f"{kind} {resolved.stages[kind].spec.name}" for kind in resolved.stages)
+    click.echo(f"{path}: ok ({stages})")
+
+
+@main.command()
+def plugins() -> None:
+    """List every stage plugin installed, built-in or from the grasp_daemon entry-point group."""
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+
+    stages = registered_stages(make_plugin_manager())
+    for (kind, name), registered in sorted(stages.items()):
+        click.echo(f"{kind:<13} {name:<12} {registered.plugin:<45} {registered.spec.summary}")
+
+
+@main.command("sim-camera")
+@config_option
+@connect_option
+@listen_option
+@click.option("--key", default=None, help="frames key (default: the config's keys.frames)")
+@click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC, e.g. random:0-399 or duck_vhacd.urdf")
+@click.option("--num-objects", default=3, show_default=True, type=click.IntRange(0, 20))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--rate", "rate_hz", default=2.0, show_default=True, type=click.FloatRange(0.01, 100))
+@click.option("--frames", default=None, type=click.IntRange(1), help="stop after this many frames (default: run until Ctrl-C)")
+@click.option("--background-frames", default=2, show_default=True, type=click.IntRange(0), help="empty-table frames sent first")
+@click.option("--depth-encoding", default="16UC1", show_default=True, type=click.Choice(["16UC1", "32FC1"]))
+@click.option("--clear/--no-clear", default=False, show_default=True, help="remove objects the executor lifted")
+def sim_camera(config_path, connect, listen, key, object_spec, num_objects, seed, width, height, rate_hz, frames,
+               background_frames, depth_encoding, clear) -> None:
+    """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
+    from grasp_daemon.sim.camera import run_sim_camera
+    from grasp_daemon.sim.scene import CameraSpec, SceneSpec
+
+    config = _config_or_exit(config_path)
+    summary = run_sim_camera(
+        client_settings(config, connect, listen),
+        key=key or config.keys.frames,
+        spec=SceneSpec.from_object_spec(object_spec, num_objects, seed, camera=CameraSpec(width=width, height=height)),
+        frames=frames,
+        rate_hz=rate_hz,
+        background_frames=background_frames,
+        depth_encoding=depth_encoding,
+        clear_key=config.keys.executions if clear else None,
+        progress=sys.stderr.isatty(),
+    )
+    click.echo(summary, err=True)
+
+
+@main.command()
+@config_option
+@connect_option
+@listen_option
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="MCAP file to write")
+@click.option("--frames", default=None, type=click.IntRange(1), help="stop after this many frames")
+@click.option("--duration", default=None, type=click.FloatRange(0), help="stop after this many seconds")
+def record(config_path, connect, listen, out, frames, duration) -> None:
+    """Record frames from the frames key into an MCAP file (Ctrl-C ends it)."""
+    from grasp_daemon.recording import record as record_frames
+
+    config = _config_or_exit(config_path)
+    try:
+        count = record_frames(client_settings(config, connect, listen), config.keys.frames, out, frames, duration,
+                              progress=True)
+    except KeyboardInterrupt:
+        count = None
+    click.echo(f"recorded {count if count is not None else 'some'} frames to {out}", err=True)
+
+
+@main.command()
+@config_option
+@connect_option
+@listen_option
+@click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--rate", default=1.0, show_default=True, type=click.FloatRange(0), help="speed factor, 0 = as fast as possible")
+@click.option("--loops", default=1, show_default=True, type=click.IntRange(1))
+def replay(config_path, connect, listen, path, rate, loops) -> None:
+    """Publish a recording's frames on the frames key, with their recorded timing."""
+    from grasp_daemon.recording import replay as replay_frames
+
+    config = _config_or_exit(config_path)
+    try:
+        count = replay_frames(client_settings(config, connect, listen), config.keys.frames, path, rate, loops, progress=True)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(f"replayed {count} frames from {path}", err=True)
+
+
+@main.command()
+@click.option("--config", "config_path", default=DEFAULT_CONFIG, show_default=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--frames", default=12, show_default=True, type=click.IntRange(1), help="object frames to publish")
+@click.option("--num-objects", default=3, show_default=True, type=click.IntRange(1, 10))
+@click.option("--seed", default=0, show_default=True, type=int)
+def demo(config_path, frames, num_objects, seed) -> None:
+    """Run the daemon on the simulated camera and print every published grasp pose."""
+    from grasp_daemon.demo import run_demo
+
+    try:
+        ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, seed=seed)
+    except ConfigError as exc:
+        raise click.ClickException(str(exc)) from None
+    sys.exit(0 if ok else 1)
+
+
+@main.command()
+@click.option("--out", default="docs", show_default=True, type=click.Path(file_okay=False, path_type=Path))
+def schema(out: Path) -> None:
+    """Write the JSON schemas of the published messages into OUT."""
+    from grasp_daemon.schemas import write_schemas
+
+    for path in write_schemas(out):
+        click.echo(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,182 @@
+"""The daemon's YAML config: its pydantic model, loading, and errors that name file and field.
+
+One line selects each stage (``detector: haf``); each stage's parameters live
+under ``params.<kind>.<name>`` so swapping the detector touches one line and
+keeps every detector's settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from grasp_daemon.grasp_filter import GraspFilterConfig
+from grasp_daemon.plugins import RegisteredStage
+from grasp_daemon.protocol import DEFAULT_MIN_VALID_DEPTH
+from grasp_daemon.stages import STAGE_KINDS, StageParams
+from grasp_daemon.types import GripperLimits
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ZenohSettings(_Section):
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = Field(default_factory=list, description="endpoints such as tcp/127.0.0.1:7447")
+    connect: list[str] = Field(default_factory=list)
+    multicast_scouting: bool = False
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            if "/" not in endpoint:
+                raise ValueError(f"endpoint {endpoint!r} must look like tcp/HOST:PORT")
+        return value
+
+
+class Keys(_Section):
+    frames: str = "camera/rgbd"
+    grasps: str = "grasp_daemon/grasps"
+    executions: str = "grasp_daemon/executions"
+    status: str = "grasp_daemon/status"
+    errors: str = "grasp_daemon/errors"
+    alive: str = "grasp_daemon/alive"
+
+
+class GripperSettings(_Section):
+    max_opening: float = Field(default=0.08, gt=0, le=0.5, description="m")
+    finger_depth: float = Field(default=0.04, gt=0, le=0.2, description="m")
+
+    def limits(self) -> GripperLimits:
+        return GripperLimits(max_opening=self.max_opening, finger_depth=self.finger_depth)
+
+
+class DaemonConfig(_Section):
+    zenoh: ZenohSettings = ZenohSettings()
+    keys: Keys = Keys()
+    background: str = "mog2"
+    segmentation: str = "tabletop"
+    detector: str = "pca"
+    executor: str = "publish"
+    params: dict[str, dict[str, dict[str, Any]]] = Field(
+        default_factory=dict, description="params.<stage kind>.<plugin name>: that plugin's parameters"
+    )
+    gripper: GripperSettings = GripperSettings()
+    grasp_filter: GraspFilterConfig = GraspFilterConfig()
+    max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
+    status_period_s: float = Field(default=1.0, gt=0, le=60)
+    min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)
+
+    @field_validator("params")
+    @classmethod
+    def _param_kinds(cls, value: dict[str, Any]) -> dict[str, Any]:
+        for kind in value:
+            if kind not in STAGE_KINDS:
+                raise ValueError(f"unknown stage kind {kind!r} (kinds: {', '.join(STAGE_KINDS)})")
+        return value
+
+    def stage_name(self, kind: str) -> str:
+        return getattr(self, kind)
+
+
+class ConfigError(Exception):
+    """Every problem of one config, each naming the file, the field and the problem."""
+
+    def __init__(self, source: str, problems: list[tuple[str, str]]):
+        self.source = source
+        self.problems = problems
+        super().__init__("\n".join(f"{source}: {field}: {problem}" for field, problem in problems))
+
+
+@dataclass(frozen=True)
+class ResolvedConfig:
+    """A config whose stage names exist and whose stage params are validated."""
+
+    config: DaemonConfig
+    stage_params: dict[str, StageParams]  # kind -> validated params of the selected plugin
+    stages: dict[str, RegisteredStage]  # kind -> selected stage
+    source: str
+
+
+def _pydantic_problems(error: ValidationError, prefix: str = "") -> list[tuple[str, str]]:
+    problems = []
+    for item in error.errors():
+        field = ".".join(str(part) for part in (prefix, *item["loc"]) if part != "") or "(top level)"
+        message = "unknown field (misspelt?)" if item["type"] == "extra_forbidden" else item["msg"]
+        if item["type"] not in ("extra_forbidden", "missing") and "input" in item:
+            message += f" (got {item['input']!r})"
+        problems.append((field, message))
+    return problems
+
+
+def parse_config(data: Any, source: str = "<config>") -> DaemonConfig:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(source, [("(top level)", f"must be a mapping, got {type(data).__name__}")])
+    try:
+        return DaemonConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(source, _pydantic_problems(exc)) from None
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(source, [("(file)", f"cannot read: {exc.strerror}")]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark else "(file)"
+        raise ConfigError(source, [(where, f"not valid YAML: {getattr(exc, 'problem', exc)}")]) from None
+    return parse_config(data, source)
+
+
+def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStage], source: str) -> ResolvedConfig:
+    """Check stage names against the installed plugins and validate every stage's params."""
+    problems: list[tuple[str, str]] = []
+    stage_params: dict[str, StageParams] = {}
+    stages: dict[str, RegisteredStage] = {}
+    for kind in STAGE_KINDS:
+        name = config.stage_name(kind)
+        available = sorted(n for k, n in registry if k == kind)
+        if (kind, name) not in registry:
+            problems.append((kind, f"unknown {kind} plugin {name!r} (installed: {', '.join(available) or 'none'})"))
+            continue
+        stages[kind] = registry[(kind, name)]
+    for kind, by_name in config.params.items():
+        for name, values in by_name.items():
+            if (kind, name) not in registry:
+                available = sorted(n for k, n in registry if k == kind)
+                problems.append((f"params.{kind}.{name}", f"no {kind} plugin named {name!r} (installed: {', '.join(available)})"))
+                continue
+            try:
+                validated = registry[(kind, name)].spec.params.model_validate(values or {})
+            except ValidationError as exc:
+                problems.extend(_pydantic_problems(exc, f"params.{kind}.{name}"))
+                continue
+            if name == config.stage_name(kind):
+                stage_params[kind] = validated
+    for kind, stage in stages.items():
+        if kind not in stage_params and not config.params.get(kind, {}).get(stage.spec.name):
+            try:
+                stage_params[kind] = stage.spec.params()
+            except ValidationError as exc:
+                problems.extend(_pydantic_problems(exc, f"params.{kind}.{stage.spec.name}"))
+    if problems:
+        raise ConfigError(source, problems)
+    return ResolvedConfig(config=config, stage_params=stage_params, stages=stages, source=source)
+
+
+def load_and_resolve(path: str | Path, registry: dict[tuple[str, str], RegisteredStage]) -> ResolvedConfig:
+    return resolve(load_config(path), registry, str(path))

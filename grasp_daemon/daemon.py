@@ -1,0 +1,267 @@
+"""The long-running daemon: frames in over Zenoh, the pipeline, poses, status and errors out.
+
+Threads: Zenoh calls :meth:`LatestFrame.offer` from its own thread for every
+sample (it only swaps a reference, never blocks); a status thread publishes
+counters every ``status_period_s``; the processing loop (the caller of
+:meth:`Daemon.run`) decodes and processes the newest frame, and is the only
+place that pings the systemd watchdog, so a hung pipeline gets restarted.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pluggy
+import zenoh
+
+from grasp_daemon import __version__
+from grasp_daemon.config import ConfigError, ResolvedConfig, load_and_resolve
+from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.protocol import FrameError, decode_frame
+from grasp_daemon.sdnotify import SystemdNotifier, watchdog_interval
+from grasp_daemon.transport import open_session
+from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageLatency
+
+log = logging.getLogger("grasp_daemon")
+
+LATENCY_WINDOW = 500  # frames kept for the status percentiles
+
+
+class LatestFrame:
+    """A one-slot mailbox: keeps only the newest payload and counts the ones it replaced.
+
+    Zenoh's ``RingChannel(1)`` keeps the latest too, but cannot say how many it
+    dropped; the status needs that number.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._payload: bytes | None = None
+        self._arrived = threading.Event()
+        self.received = 0
+        self.dropped = 0
+
+    def offer(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            self.received += 1
+            if self._payload is not None:
+                self.dropped += 1
+            self._payload = payload
+        self._arrived.set()
+
+    def take(self, timeout: float) -> bytes | None:
+        if not self._arrived.wait(timeout):
+            return None
+        with self._lock:
+            payload, self._payload = self._payload, None
+            self._arrived.clear()
+        return payload
+
+
+class LatencyStats:
+    def __init__(self) -> None:
+        self._samples = {name: deque(maxlen=LATENCY_WINDOW) for name in (*TIMED_STAGES, "total")}
+        self._lock = threading.Lock()
+
+    def add(self, latency_ms: dict[str, float]) -> None:
+        with self._lock:
+            for name, value in latency_ms.items():
+                self._samples.setdefault(name, deque(maxlen=LATENCY_WINDOW)).append(value)
+
+    def summary(self) -> dict[str, StageLatency]:
+        with self._lock:
+            snapshot = {name: np.asarray(values) for name, values in self._samples.items() if values}
+        return {
+            name: StageLatency(
+                p50_ms=round(float(np.percentile(values, 50)), 3),
+                p95_ms=round(float(np.percentile(values, 95)), 3),
+                max_ms=round(float(values.max()), 3),
+            )
+            for name, values in snapshot.items()
+        }
+
+
+class Daemon:
+    """Runs one pipeline over the frames of one Zenoh session until :meth:`stop`."""
+
+    def __init__(
+        self,
+        resolved: ResolvedConfig,
+        config_path: str | Path | None = None,
+        plugin_manager: pluggy.PluginManager | None = None,
+    ):
+        self.plugin_manager = plugin_manager or make_plugin_manager()
+        self.resolved = resolved
+        self.config_path = Path(config_path) if config_path else None
+        self.pipeline = Pipeline.build(resolved)
+        self.notifier = SystemdNotifier()
+        self.inbox = LatestFrame()
+        self.latency = LatencyStats()
+        self.frames_processed = 0
+        self.errors = 0
+        self.started = time.monotonic()
+        self._stop = threading.Event()
+        self._reload_requested = threading.Event()
+        self._ready = threading.Event()
+        self._session: zenoh.Session | None = None
+
+    @classmethod
+    def from_config_file(cls, path: str | Path) -> "Daemon":
+        manager = make_plugin_manager()
+        return cls(load_and_resolve(path, registered_stages(manager)), path, manager)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def run(self, install_signal_handlers: bool = True) -> None:
+        """Process frames until :meth:`stop` (or SIGTERM/SIGINT).  SIGHUP reloads the config."""
+        if install_signal_handlers:
+            signal.signal(signal.SIGTERM, lambda *_: self.stop())
+            signal.signal(signal.SIGINT, lambda *_: self.stop())
+            signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
+        self._open()
+        status_thread = threading.Thread(target=self._status_loop, name="status", daemon=True)
+        status_thread.start()
+        ping_every = watchdog_interval()
+        wait = min(0.2, ping_every) if ping_every else 0.2
+        try:
+            self.notifier.ready(f"grasp-daemon {__version__}: detector {self.pipeline.detector_name}")
+            self._ready.set()
+            log.info("ready: listening on %s, detector %s", self.keys.frames, self.pipeline.detector_name)
+            while not self._stop.is_set():
+                self.notifier.watchdog()
+                if self._reload_requested.is_set():
+                    self._reload()
+                payload = self.inbox.take(wait)
+                if payload is not None:
+                    self._handle(payload)
+        finally:
+            self.notifier.stopping()
+            self._stop.set()
+            status_thread.join(timeout=2)
+            self._close()
+            log.info("stopped after %d frames", self.frames_processed)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        self._reload_requested.set()
+
+    def wait_ready(self, timeout: float) -> bool:
+        return self._ready.wait(timeout)
+
+    @property
+    def keys(self):
+        return self.resolved.config.keys
+
+    def _open(self) -> None:
+        config = self.resolved.config
+        self._session = open_session(config.zenoh)
+        json_encoding = zenoh.Encoding.APPLICATION_JSON
+        self._publishers = {
+            name: self._session.declare_publisher(getattr(config.keys, name), encoding=json_encoding)
+            for name in ("grasps", "executions", "status", "errors")
+        }
+        self._token = self._session.liveliness().declare_token(config.keys.alive)
+        self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
+
+    def _close(self) -> None:
+        self.pipeline.close()
+        if self._session is not None:
+            self._subscriber.undeclare()
+            self._token.undeclare()
+            for publisher in self._publishers.values():
+                publisher.undeclare()
+            self._session.close()
+            self._session = None
+
+    # --- processing ------------------------------------------------------------------------
+
+    def _handle(self, payload: bytes) -> None:
+        try:
+            frame = decode_frame(payload, self.resolved.config.min_valid_depth)
+        except FrameError as exc:
+            self._report("bad_frame", exc.frame_id, None, exc.problem)
+            return
+        try:
+            perceived = self.pipeline.perceive(frame)
+            self._publishers["grasps"].put(perceived.message.model_dump_json())
+            result = self.pipeline.execute(perceived)
+        except StageFailure as exc:
+            log.debug("stage failure", exc_info=exc.error)
+            self._report("stage_failed", exc.frame_id, exc.stage, f"{type(exc.error).__name__}: {exc.error}")
+            return
+        for execution in result.executions:
+            self._publishers["executions"].put(execution.model_dump_json())
+        self.frames_processed += 1
+        self.latency.add({**result.message.latency_ms, "executor": result.executor_ms or 0.0})
+        self._notify_plugins(result)
+
+    def _notify_plugins(self, result: PipelineResult) -> None:
+        try:
+            self.plugin_manager.hook.grasp_daemon_frame_processed(result=result)
+        except Exception as exc:
+            self._report("stage_failed", result.frame.frame_id, "frame_processed hook", f"{type(exc).__name__}: {exc}")
+
+    def _report(self, kind: str, frame_id: int | None, stage: str | None, message: str) -> None:
+        self.errors += 1
+        report = ErrorReport(kind=kind, frame_id=frame_id, stage=stage, message=message, stamp_ns=time.time_ns())
+        log.warning("%s: frame %s%s: %s", kind, frame_id, f", stage {stage}" if stage else "", message)
+        if self._session is not None:
+            self._publishers["errors"].put(report.model_dump_json())
+        try:
+            self.plugin_manager.hook.grasp_daemon_error(report=report)
+        except Exception:
+            log.exception("grasp_daemon_error hook failed")
+
+    # --- status and reload -----------------------------------------------------------------
+
+    def status(self) -> DaemonStatus:
+        return DaemonStatus(
+            uptime_s=round(time.monotonic() - self.started, 3),
+            frames_received=self.inbox.received,
+            frames_processed=self.frames_processed,
+            frames_dropped=self.inbox.dropped,
+            errors=self.errors,
+            detector=self.pipeline.detector_name,
+            latency=self.latency.summary(),
+        )
+
+    def _status_loop(self) -> None:
+        period = self.resolved.config.status_period_s
+        while not self._stop.wait(period):
+            self._publishers["status"].put(self.status().model_dump_json())
+
+    def _reload(self) -> None:
+        """Swap in the config file's current contents; a bad one is refused and the running one kept."""
+        self._reload_requested.clear()
+        if self.config_path is None:
+            return
+        self.notifier.reloading()
+        try:
+            resolved = load_and_resolve(self.config_path, registered_stages(self.plugin_manager))
+            pipeline = Pipeline.build(resolved)
+        except ConfigError as exc:
+            self._report("config_rejected", None, None, f"reload refused, running config kept: {exc}")
+        except Exception as exc:
+            self._report("config_rejected", None, None, f"reload refused, running config kept: {type(exc).__name__}: {exc}")
+        else:
+            old = self.resolved.config
+            new = resolved.config
+            if new.zenoh != old.zenoh or new.keys != old.keys or new.status_period_s != old.status_period_s:
+                log.warning("reload: zenoh, keys and status_period_s changes take effect on restart")
+                new = new.model_copy(update={"zenoh": old.zenoh, "keys": old.keys, "status_period_s": old.status_period_s})
+                resolved = ResolvedConfig(new, resolved.stage_params, resolved.stages, resolved.source)
+            self.pipeline.close()
+            self.pipeline = pipeline
+            self.resolved = resolved
+            log.info("reloaded %s: detector %s", self.config_path, pipeline.detector_name)
+        self.notifier.ready(f"detector {self.pipeline.detector_name}")

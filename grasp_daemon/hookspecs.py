@@ -1,0 +1,66 @@
+"""The hooks a grasp-daemon plugin can implement.  This module is the whole plugin API.
+
+A plugin is a module (or object) with functions marked ``@hookimpl``::
+
+    from grasp_daemon.hookspecs import hookimpl
+    from grasp_daemon.stages import Detector, StageParams, StageSpec
+
+    class MyParams(StageParams):
+        threshold: float = 0.5
+
+    class MyDetector(Detector):
+        name = "mine"
+        def __init__(self, params: MyParams): self.params = params
+        def detect(self, inputs): return []
+
+    @hookimpl
+    def grasp_daemon_register_stages():
+        return [StageSpec("detector", "mine", MyParams, MyDetector, "my detector")]
+
+Built-in plugins are listed in ``grasp_daemon.plugins.DEFAULT_PLUGINS``; a
+third-party package adds its module to the ``grasp_daemon`` entry-point group::
+
+    [project.entry-points.grasp_daemon]
+    mine = "my_package.my_plugin"
+
+and ``grasp-daemon plugins`` lists it.  Then ``detector: {name: mine}`` in the
+config selects it.
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+from grasp_daemon.stages import StageSpec
+from grasp_daemon.types import ErrorReport, PipelineResult
+
+PROJECT_NAME = "grasp_daemon"
+
+hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
+
+
+@hookspec
+def grasp_daemon_register_stages() -> list[StageSpec]:
+    """Return the stage implementations this plugin offers.
+
+    Each :class:`~grasp_daemon.stages.StageSpec` names its stage kind
+    (``background``, ``segmentation``, ``detector`` or ``executor``), the name
+    the config selects it by, its pydantic parameter model and a factory that
+    builds the stage object from validated parameters.  Names must be unique
+    per kind across all plugins.
+    """
+
+
+@hookspec
+def grasp_daemon_frame_processed(result: PipelineResult) -> None:
+    """Called after every processed frame with its segments, poses and executions.
+
+    Runs in the processing loop: keep it fast, and do not block.  An exception
+    here is logged and reported like a failing stage.
+    """
+
+
+@hookspec
+def grasp_daemon_error(report: ErrorReport) -> None:
+    """Called for every error the daemon reports on its errors key."""

@@ -1,0 +1,106 @@
+"""One frame through the stages: background → segmentation → detector → grasp filter → executor."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+from grasp_daemon.config import ResolvedConfig
+from grasp_daemon.grasp_filter import filter_grasps
+from grasp_daemon.stages import (
+    BackgroundModel,
+    Detector,
+    ExecutionInput,
+    Executor,
+    Segmenter,
+)
+from grasp_daemon.types import DetectionInput, Frame, GraspMessage, PipelineResult
+
+TIMED_STAGES = ("background", "segmentation", "detector", "filter", "executor")
+
+
+class StageFailure(Exception):
+    """A stage raised: ``stage`` names it, the original exception is the cause."""
+
+    def __init__(self, stage: str, frame_id: int, error: BaseException):
+        self.stage = stage
+        self.frame_id = frame_id
+        self.error = error
+        super().__init__(f"frame {frame_id}: {stage} stage failed: {type(error).__name__}: {error}")
+
+
+@dataclass
+class Pipeline:
+    """The stage objects built from one resolved config.  Rebuilt, not mutated, on reload."""
+
+    resolved: ResolvedConfig
+    background: BackgroundModel
+    segmenter: Segmenter
+    detector: Detector
+    executor: Executor
+
+    @classmethod
+    def build(cls, resolved: ResolvedConfig) -> "Pipeline":
+        built = {
+            kind: resolved.stages[kind].spec.factory(resolved.stage_params[kind])
+            for kind in ("background", "segmentation", "detector", "executor")
+        }
+        return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"])
+
+    @property
+    def detector_name(self) -> str:
+        return self.resolved.config.detector
+
+    def close(self) -> None:
+        self.executor.close()
+
+    def perceive(self, frame: Frame) -> PipelineResult:
+        """Background, segmentation, detector and filter: the poses to publish, best first.
+
+        Raises :class:`StageFailure` naming the stage that raised.
+        """
+        config = self.resolved.config
+        latency: dict[str, float] = {}
+        with _Timed("background", frame, latency):
+            foreground = self.background.apply(frame)
+        with _Timed("segmentation", frame, latency):
+            segmentation = self.segmenter.segment(frame, foreground)
+        with _Timed("detector", frame, latency):
+            proposed = self.detector.detect(DetectionInput(frame, foreground, segmentation, config.gripper.limits()))
+        with _Timed("filter", frame, latency):
+            kept, _dropped = filter_grasps(proposed, config.grasp_filter)
+            kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
+        latency["total"] = sum(latency.values())
+        message = GraspMessage(
+            frame_id=frame.frame_id,
+            stamp_ns=frame.header.stamp_ns,
+            detector=self.detector_name,
+            poses=kept,
+            latency_ms={name: round(value, 3) for name, value in latency.items()},
+        )
+        return PipelineResult(frame=frame, segmentation=segmentation, message=message)
+
+    def execute(self, perceived: PipelineResult) -> PipelineResult:
+        """Hand the published poses to the executor; returns the result with its executions."""
+        latency: dict[str, float] = {}
+        with _Timed("executor", perceived.frame, latency):
+            executions = self.executor.execute(
+                ExecutionInput(perceived.frame, perceived.segmentation.segments, tuple(perceived.message.poses))
+            )
+        return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
+
+
+class _Timed:
+    """Times one stage into ``latency`` and turns its exception into a :class:`StageFailure`."""
+
+    def __init__(self, stage: str, frame: Frame, latency: dict[str, float]):
+        self.stage, self.frame, self.latency = stage, frame, latency
+
+    def __enter__(self) -> None:
+        self.started = time.perf_counter()
+
+    def __exit__(self, exc_type, exc, traceback) -> bool:
+        if exc is not None and isinstance(exc, Exception):  # a plugin may raise anything; the daemon goes on
+            raise StageFailure(self.stage, self.frame.frame_id, exc) from exc
+        self.latency[self.stage] = (time.perf_counter() - self.started) * 1e3
+        return False

@@ -1,0 +1,142 @@
+"""The RGB-D frame wire format (docs/protocol.md): encode and decode one Zenoh sample.
+
+Layout of one sample's payload, all integers little-endian::
+
+    bytes 0..3   magic  b"GDF1"
+    bytes 4..7   header length L (uint32)
+    bytes 8..8+L header, UTF-8 JSON (FrameHeader)
+    then         color: height*width*3 bytes, row-major, channel order per color_encoding
+    then         depth: height*width uint16 (16UC1, millimetres) or float32 (32FC1, metres)
+
+The payload must end exactly after the depth image.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+from pydantic import ValidationError
+
+from grasp_daemon.types import DEPTH_DTYPES, FrameHeader, Frame
+
+MAGIC = b"GDF1"
+PREFIX = struct.Struct("<4sI")
+FRAME_ENCODING = "application/x-grasp-daemon-rgbd"
+JSON_ENCODING = "application/json"
+MAX_HEADER_BYTES = 1 << 20
+# Below this share of measured pixels a frame carries no usable geometry.
+DEFAULT_MIN_VALID_DEPTH = 0.05
+
+
+class FrameError(ValueError):
+    """A frame that cannot be used.  ``frame_id`` is set when the header could be read."""
+
+    def __init__(self, problem: str, frame_id: int | None = None):
+        self.problem = problem
+        self.frame_id = frame_id
+        where = f"frame {frame_id}" if frame_id is not None else "frame (id unreadable)"
+        super().__init__(f"{where}: {problem}")
+
+
+def encode_frame(header: FrameHeader, color: np.ndarray, depth: np.ndarray) -> bytes:
+    """Serialise one frame.  ``color`` is (H, W, 3) uint8 in the header's channel order;
+    ``depth`` is (H, W) uint16 millimetres or float32 metres, matching ``depth_encoding``."""
+    shape = (header.height, header.width)
+    if color.shape != (*shape, 3) or color.dtype != np.uint8:
+        raise ValueError(f"color must be {shape[0]}x{shape[1]}x3 uint8, got {color.shape} {color.dtype}")
+    depth_dtype = DEPTH_DTYPES[header.depth_encoding]
+    if depth.shape != shape or depth.dtype.kind != depth_dtype.kind or depth.dtype.itemsize != depth_dtype.itemsize:
+        raise ValueError(f"depth must be {shape[0]}x{shape[1]} {depth_dtype} for {header.depth_encoding}, got {depth.shape} {depth.dtype}")
+    header_bytes = header.model_dump_json(exclude_none=True).encode()
+    return b"".join(
+        [
+            PREFIX.pack(MAGIC, len(header_bytes)),
+            header_bytes,
+            np.ascontiguousarray(color).tobytes(),
+            np.ascontiguousarray(depth, dtype=depth_dtype).tobytes(),
+        ]
+    )
+
+
+def _frame_id_of(raw_header: object) -> int | None:
+    if isinstance(raw_header, dict) and isinstance(raw_header.get("frame_id"), int):
+        return raw_header["frame_id"]
+    return None
+
+
+def _describe_validation(error: ValidationError) -> str:
+    problems = []
+    for item in error.errors():
+        field = ".".join(str(part) for part in item["loc"]) or "header"
+        message = item["msg"]
+        if item["type"] == "literal_error" and "encoding" in field:
+            message = f"unknown encoding {item['input']!r} ({message})"
+        elif item["type"] == "extra_forbidden":
+            message = "unknown field"
+        problems.append(f"{field}: {message}")
+    return "malformed header: " + "; ".join(problems)
+
+
+def decode_header(payload: bytes) -> tuple[FrameHeader, int]:
+    """The header of a frame payload and the offset where the images start."""
+    if len(payload) < PREFIX.size:
+        raise FrameError(f"truncated payload: {len(payload)} bytes, less than the {PREFIX.size}-byte prefix")
+    magic, header_length = PREFIX.unpack_from(payload)
+    if magic != MAGIC:
+        raise FrameError(f"not a grasp-daemon frame: magic {magic!r}, expected {MAGIC!r}")
+    if header_length > MAX_HEADER_BYTES:
+        raise FrameError(f"header length {header_length} exceeds {MAX_HEADER_BYTES} bytes")
+    end = PREFIX.size + header_length
+    if len(payload) < end:
+        raise FrameError(f"truncated payload: header says {header_length} header bytes, only {len(payload) - PREFIX.size} present")
+    try:
+        raw = json.loads(payload[PREFIX.size : end].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FrameError(f"malformed header: not UTF-8 JSON ({exc})") from None
+    try:
+        return FrameHeader.model_validate(raw), end
+    except ValidationError as exc:
+        raise FrameError(_describe_validation(exc), _frame_id_of(raw)) from None
+
+
+def decode_frame(payload: bytes, min_valid_depth: float = DEFAULT_MIN_VALID_DEPTH) -> Frame:
+    """Parse and check one frame payload.
+
+    Depth follows REP 118 for float images: NaN and ±inf mean "no measurement"
+    and, like 0, become 0 (missing).  A frame with fewer than ``min_valid_depth``
+    of its pixels measured is refused, as are negative depths.
+    """
+    header, offset = decode_header(payload)
+    color_end = offset + header.color_nbytes
+    expected = color_end + header.depth_nbytes
+    if len(payload) != expected:
+        kind = "truncated payload" if len(payload) < expected else "payload longer than its header says"
+        raise FrameError(
+            f"{kind}: {len(payload) - offset} image bytes, header implies {header.color_nbytes} color "
+            f"({header.width}x{header.height}x3) + {header.depth_nbytes} depth ({header.depth_encoding})",
+            header.frame_id,
+        )
+    color = np.frombuffer(payload, np.uint8, header.color_nbytes, offset).reshape(header.height, header.width, 3)
+    if header.color_encoding == "bgr8":
+        color = color[:, :, ::-1]
+    raw_depth = np.frombuffer(payload, DEPTH_DTYPES[header.depth_encoding], header.width * header.height, color_end)
+    raw_depth = raw_depth.reshape(header.height, header.width)
+    if header.depth_encoding == "16UC1":
+        depth = raw_depth.astype(np.float32) * np.float32(0.001)
+        not_finite = 0
+    else:
+        finite = np.isfinite(raw_depth)
+        not_finite = int(raw_depth.size - np.count_nonzero(finite))
+        if np.any(raw_depth[finite] < 0):
+            raise FrameError(f"depth has {int(np.sum(raw_depth[finite] < 0))} negative values", header.frame_id)
+        depth = np.where(finite, raw_depth, 0).astype(np.float32)
+    valid = int(np.count_nonzero(depth > 0))
+    if valid < min_valid_depth * depth.size:
+        raise FrameError(
+            f"depth has only {valid} of {depth.size} pixels measured "
+            f"({not_finite} NaN/inf, {depth.size - valid - not_finite} zero); need {min_valid_depth:.0%}",
+            header.frame_id,
+        )
+    return Frame(header=header, color=np.ascontiguousarray(color), depth=depth)

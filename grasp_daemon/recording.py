@@ -1,0 +1,134 @@
+"""Recording frames from Zenoh into MCAP, and replaying them through the same key.
+
+Each frame sample is stored unchanged (the wire format of docs/protocol.md) as
+one MCAP message on a channel named after the Zenoh key, message encoding
+``application/x-grasp-daemon-rgbd``; log time is when it was received,
+publish time the frame's own ``stamp_ns``.  Replay publishes the stored bytes
+with the recorded spacing, so what the daemon sees is what the camera sent.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import zenoh
+from mcap.reader import make_reader
+from mcap.writer import Writer
+from tqdm import tqdm
+
+from grasp_daemon.config import ZenohSettings
+from grasp_daemon.protocol import FRAME_ENCODING, FrameError, decode_header
+from grasp_daemon.transport import open_session
+
+PROFILE = "grasp-daemon"
+
+
+@dataclass(frozen=True)
+class RecordedFrame:
+    log_time_ns: int
+    payload: bytes
+
+
+def record(
+    settings: ZenohSettings,
+    key: str,
+    out: Path,
+    frames: int | None = None,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    progress: bool = False,
+) -> int:
+    """Write every frame sample on ``key`` to ``out`` until ``frames`` or ``duration_s`` is reached
+    (or ``stop`` is set).  Returns the number of frames written."""
+    stop = stop or threading.Event()
+    lock = threading.Lock()
+    written = 0
+    bar = tqdm(total=frames, unit="frame", desc=f"recording {key}", disable=not progress)
+    with open(out, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile=PROFILE)
+        channel = writer.register_channel(topic=key, message_encoding=FRAME_ENCODING, schema_id=0)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            nonlocal written
+            payload = sample.payload.to_bytes()
+            try:
+                stamp = decode_header(payload)[0].stamp_ns
+            except FrameError:
+                stamp = time.time_ns()  # keep even a bad frame: a recording is evidence
+            with lock:
+                if stop.is_set():
+                    return
+                writer.add_message(channel, time.time_ns(), payload, stamp, sequence=written)
+                written += 1
+                bar.update()
+                if frames is not None and written >= frames:
+                    stop.set()
+
+        session = open_session(settings)
+        try:
+            subscriber = session.declare_subscriber(key, on_sample)
+            stop.wait(duration_s)
+            stop.set()
+            subscriber.undeclare()
+        finally:
+            session.close()
+        with lock:
+            writer.finish()
+    bar.close()
+    return written
+
+
+def read_frames(path: Path, key: str | None = None) -> Iterator[RecordedFrame]:
+    """The frames of a recording in log-time order (from the channel ``key``, or every frame channel)."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        for _schema, channel, message in reader.iter_messages():
+            if channel.message_encoding != FRAME_ENCODING or (key is not None and channel.topic != key):
+                continue
+            yield RecordedFrame(message.log_time, message.data)
+
+
+def replay(
+    settings: ZenohSettings,
+    key: str,
+    path: Path,
+    rate: float = 1.0,
+    loops: int = 1,
+    stop: threading.Event | None = None,
+    progress: bool = False,
+    startup_delay_s: float = 0.5,
+) -> int:
+    """Publish a recording's frames on ``key``.  ``rate`` scales the recorded spacing
+    (2.0 = twice as fast; 0 = as fast as possible).  Returns the frames published."""
+    stop = stop or threading.Event()
+    recorded = list(read_frames(path))
+    if not recorded:
+        raise ValueError(f"{path}: no grasp-daemon frames in this recording")
+    published = 0
+    session = open_session(settings)
+    try:
+        publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+        stop.wait(startup_delay_s)  # let the transport connect before the first frame
+        with tqdm(total=len(recorded) * loops, unit="frame", desc=f"replaying {path.name}", disable=not progress) as bar:
+            for _ in range(loops):
+                started = time.monotonic()
+                first_log_time = recorded[0].log_time_ns
+                for frame in recorded:
+                    if rate > 0:
+                        due = started + (frame.log_time_ns - first_log_time) / 1e9 / rate
+                        if stop.wait(max(0.0, due - time.monotonic())):
+                            return published
+                    elif stop.is_set():
+                        return published
+                    publisher.put(frame.payload)
+                    published += 1
+                    bar.update()
+        publisher.undeclare()
+    finally:
+        session.close()
+    return published

@@ -1,0 +1,369 @@
+"""The data types that flow between stages, defined once and used everywhere.
+
+Wire-facing types (frame header, scene description, grasp pose, execution
+result, status, error) are pydantic models: they validate what arrives and
+generate the JSON schemas in ``docs/``.  In-process types that carry numpy
+arrays (frame, segment, scene cloud, stage inputs) are frozen dataclasses.
+
+Conventions (see ``docs/protocol.md``):
+
+* Camera frame: OpenCV pinhole, x right, y down, z forward.  ``depth`` is the
+  z coordinate in the camera frame, not the length of the ray.
+* Robot base frame: z up, metres.  ``camera_to_base`` maps camera-frame points
+  to base-frame points: ``p_base = T @ [p_cam, 1]``.
+* Gripper frame of a grasp pose: z axis = approach (the direction the hand
+  moves towards the object), x axis = closing axis (the fingers move along
+  it), y = z × x.  ``orientation`` is that frame's rotation as a quaternion,
+  ``[x, y, z, w]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+PROTOCOL_VERSION = "grasp-daemon/rgbd/1"
+
+ColorEncoding = Literal["rgb8", "bgr8"]
+DepthEncoding = Literal["16UC1", "32FC1"]
+
+COLOR_CHANNELS = 3
+DEPTH_BYTES_PER_PIXEL = {"16UC1": 2, "32FC1": 4}
+DEPTH_DTYPES = {"16UC1": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
+
+
+class _Strict(BaseModel):
+    """Base for wire models: unknown fields are errors, not silently dropped."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _finite(values: list[float], what: str) -> list[float]:
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{what} must be finite numbers")
+    return values
+
+
+class Intrinsics(_Strict):
+    """Pinhole intrinsics in pixels."""
+
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+class SceneObject(_Strict):
+    """One object of a simulated scene, as the simulator placed it."""
+
+    name: str
+    urdf: str = Field(description="URDF path relative to pybullet_data, or absolute")
+    position: list[float] = Field(min_length=3, max_length=3, description="base frame, m")
+    orientation: list[float] = Field(min_length=4, max_length=4, description="quaternion xyzw")
+    scale: float = Field(default=1.0, gt=0)
+    aabb_min: list[float] = Field(min_length=3, max_length=3, description="axis-aligned bounds, base frame")
+    aabb_max: list[float] = Field(min_length=3, max_length=3)
+
+
+class SceneDescription(_Strict):
+    """What the simulator knows about the scene: ground truth for tests and the executor."""
+
+    source: str = "pybullet"
+    seed: int | None = None
+    table_height: float = Field(description="z of the table top in the base frame, m")
+    objects: list[SceneObject] = Field(default_factory=list)
+
+
+class FrameHeader(_Strict):
+    """The JSON header at the front of every frame sample (docs/protocol.md)."""
+
+    protocol: Literal["grasp-daemon/rgbd/1"] = PROTOCOL_VERSION
+    frame_id: int = Field(ge=0, description="increasing per publisher")
+    stamp_ns: int = Field(ge=0, description="capture time, ns since the Unix epoch")
+    width: int = Field(gt=0, le=8192)
+    height: int = Field(gt=0, le=8192)
+    color_encoding: ColorEncoding = "rgb8"
+    depth_encoding: DepthEncoding = "16UC1"
+    intrinsics: Intrinsics
+    camera_to_base: list[list[float]] = Field(description="4x4 row-major homogeneous transform")
+    background: bool = Field(
+        default=False, description="true when the frame shows the empty workspace (for background models)"
+    )
+    scene: SceneDescription | None = None
+
+    @field_validator("camera_to_base")
+    @classmethod
+    def _check_transform(cls, value: list[list[float]]) -> list[list[float]]:
+        if len(value) != 4 or any(len(row) != 4 for row in value):
+            raise ValueError("camera_to_base must be 4x4")
+        _finite([v for row in value for v in row], "camera_to_base")
+        matrix = np.asarray(value)
+        if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-6):
+            raise ValueError("camera_to_base last row must be [0, 0, 0, 1]")
+        rotation = matrix[:3, :3]
+        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3):
+            raise ValueError("camera_to_base rotation part is not orthonormal")
+        return value
+
+    @property
+    def color_nbytes(self) -> int:
+        return self.width * self.height * COLOR_CHANNELS
+
+    @property
+    def depth_nbytes(self) -> int:
+        return self.width * self.height * DEPTH_BYTES_PER_PIXEL[self.depth_encoding]
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One decoded RGB-D frame.  ``color`` is always RGB; ``depth`` is always float32 metres,
+    with 0 where the sensor gave no value (NaN, inf and 0 on the wire all become 0)."""
+
+    header: FrameHeader
+    color: np.ndarray  # (H, W, 3) uint8, RGB
+    depth: np.ndarray  # (H, W) float32, metres, 0 = missing
+
+    @property
+    def frame_id(self) -> int:
+        return self.header.frame_id
+
+    @property
+    def camera_to_base(self) -> np.ndarray:
+        return np.asarray(self.header.camera_to_base, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class ForegroundMask:
+    """Output of the background stage."""
+
+    mask: np.ndarray  # (H, W) bool, True = foreground (may belong to an object)
+    depth: np.ndarray  # (H, W) float32 metres, smoothed and hole-filled
+    learned: bool  # False while the model has not seen a background yet: mask is then all True
+
+
+@dataclass(frozen=True, eq=False)
+class TablePlane:
+    """Plane ``normal · p + offset = 0`` in the base frame, normal pointing up (towards the camera)."""
+
+    normal: np.ndarray  # (3,)
+    offset: float
+    hull: np.ndarray  # (K, 2) convex hull of the table points, in plane coordinates (base x, y)
+
+    def height_of(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+
+@dataclass(frozen=True, eq=False)
+class SceneCloud:
+    """The whole frame as a point cloud in the base frame (for collision checks)."""
+
+    points: np.ndarray  # (N, 3) float64
+    normals: np.ndarray  # (N, 3) float64, unit, facing the camera
+    pixels: np.ndarray  # (N, 2) int32 (u, v) of each point
+
+
+@dataclass(frozen=True, eq=False)
+class Segment:
+    """One object hypothesis above the table."""
+
+    segment_id: int
+    points: np.ndarray  # (N, 3) float64, base frame
+    normals: np.ndarray  # (N, 3) float64, unit, facing the camera
+    colors: np.ndarray  # (N, 3) uint8 RGB
+    pixels: np.ndarray  # (N, 2) int32 (u, v)
+    mask: np.ndarray  # (H, W) bool
+    bbox: tuple[int, int, int, int]  # (u_min, v_min, u_max, v_max), inclusive pixel bounds
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.points.mean(axis=0)
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """Output of the segmentation stage."""
+
+    segments: tuple[Segment, ...]
+    scene: SceneCloud
+    table: TablePlane | None
+
+
+@dataclass(frozen=True, eq=False)
+class DetectionInput:
+    """Everything a detector may use.  Image-space detectors read ``frame``,
+    ``foreground`` and each segment's ``mask``; point-cloud detectors read each
+    segment's ``points``/``normals`` and ``segmentation.scene`` for collisions."""
+
+    frame: Frame
+    foreground: ForegroundMask
+    segmentation: Segmentation
+    gripper: "GripperLimits"
+
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        return self.segmentation.segments
+
+
+@dataclass(frozen=True)
+class GripperLimits:
+    """What every detector must respect; the grasp filter enforces it again."""
+
+    max_opening: float = 0.08  # m
+    finger_depth: float = 0.04  # m, how far the fingers reach past the palm
+
+
+Vector3 = list[float]
+
+
+def _unit(value: list[float], what: str) -> list[float]:
+    _finite(value, what)
+    norm = math.sqrt(sum(v * v for v in value))
+    if not 0.99 < norm < 1.01:
+        raise ValueError(f"{what} must be a unit vector (norm {norm:.3f})")
+    return value
+
+
+class GraspPose(_Strict):
+    """One grasp in the robot base frame (docs/protocol.md)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_extra={"title": "GraspPose"})
+
+    position: Vector3 = Field(min_length=3, max_length=3, description="grasp centre between the fingertips, m")
+    orientation: list[float] = Field(
+        min_length=4, max_length=4, description="quaternion xyzw of the gripper frame (z=approach, x=closing)"
+    )
+    approach: Vector3 = Field(min_length=3, max_length=3, description="unit vector the hand moves along")
+    closing_axis: Vector3 = Field(min_length=3, max_length=3, description="unit vector the fingers close along")
+    width: float = Field(ge=0, description="opening width needed, m")
+    score: float = Field(description="detector's confidence; higher is better")
+    detector: str
+    frame_id: int = Field(ge=0, description="id of the frame the grasp was detected in")
+    stamp_ns: int = Field(ge=0, description="that frame's timestamp")
+    segment_id: int = Field(description="segment the grasp belongs to, -1 if none")
+    extras: dict[str, Any] = Field(default_factory=dict, description="detector-specific details")
+
+    @field_validator("position")
+    @classmethod
+    def _check_position(cls, value: list[float]) -> list[float]:
+        return _finite(value, "position")
+
+    @field_validator("orientation")
+    @classmethod
+    def _check_orientation(cls, value: list[float]) -> list[float]:
+        return _unit(value, "orientation")
+
+    @field_validator("approach")
+    @classmethod
+    def _check_approach(cls, value: list[float]) -> list[float]:
+        return _unit(value, "approach")
+
+    @field_validator("closing_axis")
+    @classmethod
+    def _check_closing(cls, value: list[float]) -> list[float]:
+        return _unit(value, "closing_axis")
+
+    @model_validator(mode="after")
+    def _check_axes(self) -> "GraspPose":
+        dot = sum(a * b for a, b in zip(self.approach, self.closing_axis))
+        if abs(dot) > 0.05:
+            raise ValueError(f"approach and closing_axis must be perpendicular (dot {dot:.3f})")
+        return self
+
+    @classmethod
+    def from_axes(
+        cls,
+        position: np.ndarray,
+        approach: np.ndarray,
+        closing_axis: np.ndarray,
+        **fields: Any,
+    ) -> "GraspPose":
+        """Build a pose from numpy axes; closing_axis is made exactly perpendicular to approach."""
+        from grasp_daemon.geometry import gripper_quaternion, orthonormal_axes
+
+        approach_u, closing_u = orthonormal_axes(approach, closing_axis)
+        return cls(
+            position=[float(v) for v in position],
+            orientation=[float(v) for v in gripper_quaternion(approach_u, closing_u)],
+            approach=[float(v) for v in approach_u],
+            closing_axis=[float(v) for v in closing_u],
+            **fields,
+        )
+
+
+class GraspMessage(_Strict):
+    """One message on ``grasp_daemon/grasps`` per processed frame: its poses, best first."""
+
+    frame_id: int
+    stamp_ns: int
+    detector: str
+    poses: list[GraspPose]
+    latency_ms: dict[str, float] = Field(description="per-stage processing time for this frame")
+
+
+ExecutionReason = Literal[
+    "lifted",
+    "collision_on_approach",
+    "closed_on_nothing",
+    "slipped_during_lift",
+    "out_of_reach",
+    "no_grasp",
+]
+
+
+class ExecutionResult(_Strict):
+    """One executed grasp, published on ``grasp_daemon/executions``."""
+
+    pose: GraspPose
+    success: bool
+    reason: ExecutionReason
+    object_name: str | None = Field(default=None, description="object lifted or touched, if known")
+    world: Literal["scene_description", "segments"] = Field(description="what the simulated world came from")
+    sim_time_s: float = Field(ge=0)
+    wall_time_s: float = Field(ge=0)
+    executor: str
+
+
+class StageLatency(_Strict):
+    p50_ms: float
+    p95_ms: float
+    max_ms: float
+
+
+class DaemonStatus(_Strict):
+    """Published every second on ``grasp_daemon/status``."""
+
+    uptime_s: float
+    frames_received: int
+    frames_processed: int
+    frames_dropped: int
+    errors: int
+    detector: str
+    latency: dict[str, StageLatency]
+
+
+class ErrorReport(_Strict):
+    """Published on ``grasp_daemon/errors`` for every rejected frame or failed stage."""
+
+    kind: Literal["bad_frame", "stage_failed", "config_rejected", "executor_failed"]
+    frame_id: int | None = Field(description="id of the frame, when it could be read")
+    stage: str | None = None
+    message: str
+    stamp_ns: int
+
+
+@dataclass(frozen=True, eq=False)
+class PipelineResult:
+    """What one frame produced."""
+
+    frame: Frame
+    segmentation: Segmentation
+    message: GraspMessage
+    executions: tuple[ExecutionResult, ...] = field(default=())
+    executor_ms: float | None = None  # set once the executor has run
