@@ -115,22 +115,10 @@ def _pydantic_problems(error: ValidationError, prefix: str = "") -> list[tuple[s
     return problems
 
 
-def parse_config(data: Any, source: str = "<config>") -> DaemonConfig:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(source, [("(top level)", f"must be a mapping, got {type(data).__name__}")])
-    try:
-        return DaemonConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(source, _pydantic_problems(exc)) from None
-
-
-def load_config(path: str | Path) -> DaemonConfig:
-    path = Path(path)
+def _read_yaml(path: str | Path) -> Any:
     source = str(path)
     try:
-        text = path.read_text()
+        text = Path(path).read_text()
     except OSError as exc:
         raise ConfigError(source, [("(file)", f"cannot read: {exc.strerror}")]) from None
     try:
@@ -139,44 +127,79 @@ def load_config(path: str | Path) -> DaemonConfig:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "(file)"
         raise ConfigError(source, [(where, f"not valid YAML: {getattr(exc, 'problem', exc)}")]) from None
-    return parse_config(data, source)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(source, [("(top level)", f"must be a mapping, got {type(data).__name__}")])
+    return data
 
 
-def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStage], source: str) -> ResolvedConfig:
-    """Check stage names against the installed plugins and validate every stage's params."""
+def load_config(path: str | Path) -> DaemonConfig:
+    """The config file's daemon settings, without checking stage names against the plugins."""
+    try:
+        return DaemonConfig.model_validate(_read_yaml(path))
+    except ValidationError as exc:
+        raise ConfigError(str(path), _pydantic_problems(exc)) from None
+
+
+def _check_stages(
+    stage_names: dict[str, Any], params: Any, registry: dict[tuple[str, str], RegisteredStage]
+) -> tuple[list[tuple[str, str]], dict[str, RegisteredStage], dict[str, StageParams]]:
+    """Problems with the stage selection and params, the selected stages and their validated params."""
     problems: list[tuple[str, str]] = []
-    stage_params: dict[str, StageParams] = {}
     stages: dict[str, RegisteredStage] = {}
-    for kind in STAGE_KINDS:
-        name = config.stage_name(kind)
-        available = sorted(n for k, n in registry if k == kind)
-        if (kind, name) not in registry:
-            problems.append((kind, f"unknown {kind} plugin {name!r} (installed: {', '.join(available) or 'none'})"))
-            continue
-        stages[kind] = registry[(kind, name)]
-    for kind, by_name in config.params.items():
-        for name, values in by_name.items():
+    stage_params: dict[str, StageParams] = {}
+
+    def installed(kind: str) -> str:
+        return ", ".join(sorted(n for k, n in registry if k == kind)) or "none"
+
+    for kind, name in stage_names.items():
+        if not isinstance(name, str):
+            continue  # already reported by the model
+        if (kind, name) in registry:
+            stages[kind] = registry[(kind, name)]
+        else:
+            problems.append((kind, f"unknown {kind} plugin {name!r} (installed: {installed(kind)})"))
+    for kind, by_name in (params if isinstance(params, dict) else {}).items():
+        for name, values in (by_name if isinstance(by_name, dict) else {}).items():
             if (kind, name) not in registry:
-                available = sorted(n for k, n in registry if k == kind)
-                problems.append((f"params.{kind}.{name}", f"no {kind} plugin named {name!r} (installed: {', '.join(available)})"))
+                if kind in STAGE_KINDS:
+                    problems.append((f"params.{kind}.{name}", f"no {kind} plugin named {name!r} (installed: {installed(kind)})"))
                 continue
             try:
                 validated = registry[(kind, name)].spec.params.model_validate(values or {})
             except ValidationError as exc:
                 problems.extend(_pydantic_problems(exc, f"params.{kind}.{name}"))
                 continue
-            if name == config.stage_name(kind):
+            if name == stage_names.get(kind):
                 stage_params[kind] = validated
     for kind, stage in stages.items():
-        if kind not in stage_params and not config.params.get(kind, {}).get(stage.spec.name):
+        if kind not in stage_params and not any(field.startswith(f"params.{kind}.{stage.spec.name}") for field, _ in problems):
             try:
                 stage_params[kind] = stage.spec.params()
             except ValidationError as exc:
                 problems.extend(_pydantic_problems(exc, f"params.{kind}.{stage.spec.name}"))
+    return problems, stages, stage_params
+
+
+def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStage], source: str) -> ResolvedConfig:
+    """Check a parsed config's stage names against the installed plugins and validate their params."""
+    problems, stages, stage_params = _check_stages(
+        {kind: config.stage_name(kind) for kind in STAGE_KINDS}, config.params, registry
+    )
     if problems:
         raise ConfigError(source, problems)
     return ResolvedConfig(config=config, stage_params=stage_params, stages=stages, source=source)
 
 
 def load_and_resolve(path: str | Path, registry: dict[tuple[str, str], RegisteredStage]) -> ResolvedConfig:
-    return resolve(load_config(path), registry, str(path))
+    """Load and fully check a config file, reporting every problem at once."""
+    data = _read_yaml(path)
+    try:
+        config = DaemonConfig.model_validate(data)
+    except ValidationError as exc:
+        defaults = DaemonConfig.model_fields
+        names = {kind: data.get(kind, defaults[kind].default) for kind in STAGE_KINDS}
+        problems = _pydantic_problems(exc) + _check_stages(names, data.get("params"), registry)[0]
+        raise ConfigError(str(path), problems) from None
+    return resolve(config, registry, str(path))

@@ -131,12 +131,15 @@ class Daemon:
         status_thread.start()
         ping_every = watchdog_interval()
         wait = min(0.2, ping_every) if ping_every else 0.2
+        last_ping = 0.0
         try:
             self.notifier.ready(f"grasp-daemon {__version__}: detector {self.pipeline.detector_name}")
             self._ready.set()
             log.info("ready: listening on %s, detector %s", self.keys.frames, self.pipeline.detector_name)
             while not self._stop.is_set():
-                self.notifier.watchdog()
+                if ping_every and time.monotonic() - last_ping >= ping_every:
+                    self.notifier.watchdog()
+                    last_ping = time.monotonic()
                 if self._reload_requested.is_set():
                     self._reload()
                 payload = self.inbox.take(wait)

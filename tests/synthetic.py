@@ -21,6 +21,7 @@ CAMERA_POSITION = (0.3, 0.0, TABLE_HEIGHT + 0.7)
 CAMERA_TARGET = (0.55, 0.0, TABLE_HEIGHT)
 TABLE_COLOR = (150, 140, 120)
 FLOOR_COLOR = (60, 60, 60)
+WALL_COLOR = (220, 220, 210)
 
 
 @dataclass(frozen=True)
@@ -100,11 +101,15 @@ def render(
     depth_noise_m: float = 0.0,
     color_noise: float = 2.0,
     seed: int = 0,
+    camera_target: tuple[float, float, float] = CAMERA_TARGET,
+    wall_x: float | None = None,
 ) -> Frame:
-    """One frame of the scene; depth quantised to millimetres like a 16UC1 stream."""
+    """One frame of the scene; depth quantised to millimetres like a 16UC1 stream.
+
+    ``wall_x`` adds a wall (the plane x = wall_x) behind the table."""
     rng = np.random.default_rng(seed)
     intrinsics = intrinsics_for(width, height)
-    camera_to_base = look_at(CAMERA_POSITION, CAMERA_TARGET)
+    camera_to_base = look_at(CAMERA_POSITION, camera_target)
     v, u = np.mgrid[0:height, 0:width]
     rays_camera = np.column_stack(
         [((u - intrinsics.cx) / intrinsics.fx).ravel(), ((v - intrinsics.cy) / intrinsics.fy).ravel(), np.ones(u.size)]
@@ -119,6 +124,12 @@ def render(
     t_floor = -origin[2] / rays_base[:, 2]
     depth = np.where(on_table, t_table, t_floor)
     color = np.where(on_table[:, None], np.array(TABLE_COLOR), np.array(FLOOR_COLOR)).astype(np.float64)
+    if wall_x is not None:
+        with np.errstate(divide="ignore"):
+            t_wall = (wall_x - origin[0]) / rays_base[:, 0]
+        on_wall = (t_wall > 0) & (t_wall < depth)
+        depth = np.where(on_wall, t_wall, depth)
+        color[on_wall] = WALL_COLOR
     for box in boxes:
         t_box = box.ray_hits(origin, rays_base)
         closer = t_box < depth

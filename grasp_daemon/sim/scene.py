@@ -1,0 +1,427 @@
+"""A simulated tabletop: PyBullet's table with objects dropped on it, and a pinhole RGB-D camera.
+
+Every scene lives in its own PyBullet DIRECT client and every call names that
+client, so several scenes (and other PyBullet users) can share one process.
+
+The robot base is the world origin (z up).  PyBullet's ``table/table.urdf`` is
+turned by 90° about z so its 1.0 m side points away from the robot and its
+1.5 m side runs left-right; its top centre sits at ``TABLE_CENTER_XY``, 0.625 m
+up (the top box of the URDF is centred at z = 0.6 and 0.05 m thick).
+
+Object SPEC strings (``parse_object_spec``) name pybullet_data URDFs:
+``random:0-399`` (``random_urdfs/NNN/NNN.urdf``), ``random:17``, or paths such
+as ``objects/mug.urdf``, joined with commas.  Tune and study results only on
+``TUNING_OBJECTS``; ``HELD_OUT_OBJECTS`` are kept for the final evaluation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from grasp_daemon.types import Intrinsics, SceneDescription, SceneObject
+
+log = logging.getLogger(__name__)
+
+PYBULLET_DATA = Path(pybullet_data.getDataPath())
+TABLE_URDF = "table/table.urdf"
+TABLE_HEIGHT = 0.625  # m: top box of table.urdf centred at z=0.6, 0.05 thick
+TABLE_CENTER_XY = (0.55, 0.0)
+TABLE_HALF_EXTENT_XY = (0.5, 0.75)  # after the 90° turn: 1.0 m deep (x), 1.5 m wide (y)
+
+RANDOM_URDF_COUNT = 1000
+TUNING_OBJECTS = "random:0-399"
+HELD_OUT_OBJECTS = "random:400-999"
+# random_urdfs 000-399 measure ~0.04 x 0.10 x 0.13 m (thin ones) or ~0.10 x 0.10 x 0.13 m;
+# at 0.7 their middle dimension (~0.098 m) becomes ~0.069 m, inside an 8 cm gripper.
+DEFAULT_GLOBAL_SCALING = 0.7
+
+_GRAVITY = -9.81
+_TIME_STEP = 1.0 / 240.0
+_DROP_GAP = 0.01  # m between an object's lowest point and the table when it is let go
+_MAX_SETTLE_STEPS = 480  # 2 s of simulated time
+_REST_CHECK_EVERY = 12
+_REST_LINEAR_SPEED = 2e-3  # m/s
+_REST_ANGULAR_SPEED = 2e-2  # rad/s
+_PLACEMENT_ATTEMPTS = 30
+_PLACEMENT_ROUNDS = 3  # drop, settle, re-place what fell off; after that it is left out
+_FOOTPRINT_CLEARANCE = 0.01  # m between objects' xy bounding boxes when dropped
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CameraSpec(_Spec):
+    """A pinhole camera looking at the table.  ``fov_deg`` is the vertical field of view
+    (as in PyBullet); pixels are square."""
+
+    width: int = Field(default=640, gt=0, le=8192)
+    height: int = Field(default=480, gt=0, le=8192)
+    fov_deg: float = Field(default=45.0, gt=1.0, lt=170.0)
+    # Above the table, 0.2 m towards the robot from the point it looks at: ~17° tilt.
+    eye: tuple[float, float, float] = (0.35, 0.0, TABLE_HEIGHT + 0.65)
+    target: tuple[float, float, float] = (0.55, 0.0, TABLE_HEIGHT)
+    up: tuple[float, float, float] = Field(default=(1.0, 0.0, 0.0), description="base-frame direction shown at the top of the image")
+    near: float = Field(default=0.1, gt=0)
+    far: float = Field(default=2.0, gt=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> "CameraSpec":
+        if self.far <= self.near:
+            raise ValueError(f"far ({self.far}) must be beyond near ({self.near})")
+        view = np.subtract(self.target, self.eye)
+        if np.linalg.norm(np.cross(view, self.up)) < 1e-6 * np.linalg.norm(view):
+            raise ValueError("up must not be parallel to the viewing direction (eye -> target)")
+        return self
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        focal = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
+        # Measured on TinyRenderer (sphere centroids vs. projected centres, several sizes):
+        # pixel column u sits at NDC x = 2u/W - 1 and row v at NDC y = 1 - 2(v+1)/H.
+        return Intrinsics(fx=focal, fy=focal, cx=self.width / 2, cy=self.height / 2 - 1)
+
+
+class SceneSpec(_Spec):
+    """Everything that determines a scene: the same spec gives the same scene."""
+
+    seed: int = 0
+    objects: tuple[str, ...] = Field(default=(), description="URDF paths relative to pybullet_data (or absolute)")
+    global_scaling: float = Field(default=DEFAULT_GLOBAL_SCALING, gt=0, description="applied to every object")
+    placement_half_extent: tuple[float, float] = Field(
+        default=(0.15, 0.2), description="objects are dropped within table centre ± this (x, y), m"
+    )
+    camera: CameraSpec = CameraSpec()
+
+    @model_validator(mode="after")
+    def _check_placement(self) -> "SceneSpec":
+        if any(not 0 < half <= limit for half, limit in zip(self.placement_half_extent, TABLE_HALF_EXTENT_XY)):
+            raise ValueError(f"placement_half_extent must be positive and within the table's {TABLE_HALF_EXTENT_XY}")
+        return self
+
+    @classmethod
+    def from_object_spec(cls, object_spec: str, count: int, seed: int, **fields: Any) -> "SceneSpec":
+        """A spec of ``count`` objects picked from an object SPEC string by ``seed``."""
+        # Its own stream, so picking does not shift the placement draws of the scene.
+        picker = np.random.default_rng([seed, 1])
+        return cls(seed=seed, objects=tuple(pick_objects(object_spec, count, picker)), **fields)
+
+
+def _random_urdf(index: int) -> str:
+    return f"random_urdfs/{index:03d}/{index:03d}.urdf"
+
+
+def _parse_random_part(part: str) -> list[str]:
+    body = part.removeprefix("random:")
+    bounds = body.split("-")
+    if len(bounds) > 2 or not all(bound.isdigit() for bound in bounds):
+        raise ValueError(f"object spec part {part!r}: expected random:N or random:N-M with integers N <= M")
+    first, last = int(bounds[0]), int(bounds[-1])
+    if first > last:
+        raise ValueError(f"object spec part {part!r}: range start {first} is after its end {last}")
+    if last >= RANDOM_URDF_COUNT:
+        raise ValueError(f"object spec part {part!r}: random_urdfs go from 0 to {RANDOM_URDF_COUNT - 1}")
+    return [_random_urdf(index) for index in range(first, last + 1)]
+
+
+def _parse_path_part(part: str) -> str:
+    if not part.endswith(".urdf"):
+        raise ValueError(f"object spec part {part!r}: expected random:N[-M] or a path ending in .urdf")
+    path = Path(part)
+    if not (path if path.is_absolute() else PYBULLET_DATA / path).is_file():
+        raise ValueError(f"object spec part {part!r}: no such URDF (relative paths are looked up in {PYBULLET_DATA})")
+    return part
+
+
+def parse_object_spec(spec: str) -> list[str]:
+    """The sorted, duplicate-free URDF paths an object SPEC names, e.g. ``random:0-9,random:20,duck_vhacd.urdf``."""
+    urdfs: set[str] = set()
+    for raw_part in spec.split(","):
+        part = raw_part.strip()
+        if not part:
+            raise ValueError(f"object spec {spec!r}: empty part (stray comma?)")
+        if part.startswith("random:"):
+            urdfs.update(_parse_random_part(part))
+        else:
+            urdfs.add(_parse_path_part(part))
+    return sorted(urdfs)
+
+
+def pick_objects(spec: str, count: int, rng: np.random.Generator) -> list[str]:
+    """``count`` URDFs drawn from a SPEC; without repeats unless the SPEC names fewer than ``count``."""
+    if count < 0:
+        raise ValueError(f"object count must be >= 0, got {count}")
+    candidates = parse_object_spec(spec)
+    chosen = rng.choice(len(candidates), size=count, replace=count > len(candidates))
+    return [candidates[index] for index in chosen]
+
+
+def object_label(urdf: str) -> str:
+    """Readable object name: ``random_urdfs/012`` for random URDFs, else the file stem."""
+    path = Path(urdf)
+    if path.parent.parent.name == "random_urdfs":
+        return f"random_urdfs/{path.stem}"
+    return path.stem
+
+
+def unique_object_names(urdfs: tuple[str, ...] | list[str]) -> list[str]:
+    """One name per object; a label used more than once gets ``#1``, ``#2``, ... in spec order."""
+    labels = [object_label(urdf) for urdf in urdfs]
+    seen: dict[str, int] = {}
+    names = []
+    for label in labels:
+        if labels.count(label) == 1:
+            names.append(label)
+            continue
+        seen[label] = seen.get(label, 0) + 1
+        names.append(f"{label}#{seen[label]}")
+    return names
+
+
+@dataclass(frozen=True, eq=False)
+class Rendering:
+    """One camera image of the scene.
+
+    ``labels`` says which object each pixel shows: an index into ``object_names``,
+    -1 for the table or nothing.
+    """
+
+    color: np.ndarray  # (H, W, 3) uint8 RGB
+    depth: np.ndarray  # (H, W) float32, z along the optical axis in metres, 0 = nothing within far
+    intrinsics: Intrinsics
+    camera_to_base: np.ndarray  # (4, 4), OpenCV camera frame (x right, y down, z forward) -> base
+    labels: np.ndarray  # (H, W) int32
+    object_names: tuple[str, ...]
+
+    @property
+    def header_fields(self) -> dict[str, Any]:
+        """The FrameHeader fields a rendering determines; add frame_id, stamp_ns, encodings, scene."""
+        height, width = self.depth.shape
+        return {
+            "width": width,
+            "height": height,
+            "intrinsics": self.intrinsics,
+            "camera_to_base": self.camera_to_base.tolist(),
+        }
+
+    def object_mask(self, name: str) -> np.ndarray:
+        return self.labels == self.object_names.index(name)
+
+
+@dataclass
+class _Body:
+    name: str
+    urdf: str
+    body_id: int
+
+
+def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+class TabletopScene:
+    """The table, the objects of a ``SceneSpec`` at rest on it, and the spec's camera.
+
+    Construction drops the objects and simulates until they rest; afterwards the
+    scene only changes through ``remove_object``.  Call ``close`` (or use it as a
+    context manager) to free the PyBullet client.
+    """
+
+    def __init__(self, spec: SceneSpec):
+        self.spec = spec
+        self._client = pybullet.connect(pybullet.DIRECT)
+        self._bodies: list[_Body] = []
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def _call(self, function, *args, **kwargs):
+        return function(*args, **kwargs, physicsClientId=self._client)
+
+    def _build(self) -> None:
+        self._call(pybullet.setAdditionalSearchPath, str(PYBULLET_DATA))
+        self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
+        self._call(pybullet.setTimeStep, _TIME_STEP)
+        self._view_matrix = self._call(pybullet.computeViewMatrix, self.spec.camera.eye, self.spec.camera.target, self.spec.camera.up)
+        camera = self.spec.camera
+        self._projection_matrix = self._call(
+            pybullet.computeProjectionMatrixFOV, camera.fov_deg, camera.width / camera.height, camera.near, camera.far
+        )
+        # OpenGL view matrix maps base -> GL camera (x right, y up, z backward); flip y, z for OpenCV.
+        gl_camera_to_base = np.linalg.inv(np.asarray(self._view_matrix, dtype=np.float64).reshape(4, 4).T)
+        self._camera_to_base = gl_camera_to_base @ np.diag([1.0, -1.0, -1.0, 1.0])
+        self._table_id = self._call(
+            pybullet.loadURDF, TABLE_URDF, [TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], 0.0], _yaw_quaternion(math.pi / 2), useFixedBase=True
+        )
+        self._background = self._render([])
+        self._drop_objects(np.random.default_rng([self.spec.seed, 0]))
+
+    # -- placing objects ---------------------------------------------------------------
+
+    def _drop_objects(self, rng: np.random.Generator) -> None:
+        pending = list(zip(unique_object_names(self.spec.objects), self.spec.objects))
+        for _ in range(_PLACEMENT_ROUNDS):
+            for name, urdf in pending:
+                body = self._place(name, urdf, rng)
+                if body is not None:
+                    self._bodies.append(body)
+            self._settle()
+            fallen = [body for body in self._bodies if self._fell_off(body.body_id)]
+            for body in fallen:
+                self._call(pybullet.removeBody, body.body_id)
+                self._bodies.remove(body)
+            pending = [(body.name, body.urdf) for body in fallen]
+            if not pending:
+                return
+        log.warning("scene seed %d: left out %s (fell off the table %d times)", self.spec.seed,
+                    ", ".join(name for name, _ in pending), _PLACEMENT_ROUNDS)
+
+    def _place(self, name: str, urdf: str, rng: np.random.Generator) -> _Body | None:
+        """Load one object at a random free spot just above the table, or None if there is none."""
+        yaw = rng.uniform(-math.pi, math.pi)
+        body_id = self._call(pybullet.loadURDF, urdf, [0.0, 0.0, 0.0], _yaw_quaternion(yaw), globalScaling=self.spec.global_scaling)
+        # Bounds relative to the inertial frame, which is what resetBasePositionAndOrientation moves.
+        com = np.asarray(self._call(pybullet.getBasePositionAndOrientation, body_id)[0])
+        low, high = (np.asarray(corner) - com for corner in self._call(pybullet.getAABB, body_id))
+        occupied = [np.asarray(self._call(pybullet.getAABB, body.body_id))[:, :2] for body in self._bodies]
+        centre, half = np.asarray(TABLE_CENTER_XY), np.asarray(self.spec.placement_half_extent)
+        for _ in range(_PLACEMENT_ATTEMPTS):
+            xy = rng.uniform(centre - half, centre + half)
+            footprint = np.stack([low[:2] + xy, high[:2] + xy])
+            if all(_separated(footprint, other) for other in occupied):
+                position = [xy[0], xy[1], TABLE_HEIGHT + _DROP_GAP - low[2]]
+                self._call(pybullet.resetBasePositionAndOrientation, body_id, position, _yaw_quaternion(yaw))
+                return _Body(name, urdf, body_id)
+        self._call(pybullet.removeBody, body_id)
+        log.warning("scene seed %d: no free spot for %s, left out", self.spec.seed, name)
+        return None
+
+    def _settle(self) -> None:
+        """Step until every object rests, for at most ``_MAX_SETTLE_STEPS``."""
+        for step in range(1, _MAX_SETTLE_STEPS + 1):
+            self._call(pybullet.stepSimulation)
+            if step % _REST_CHECK_EVERY == 0 and self._at_rest():
+                return
+
+    def _at_rest(self) -> bool:
+        for body in self._bodies:
+            linear, angular = self._call(pybullet.getBaseVelocity, body.body_id)
+            if np.linalg.norm(linear) > _REST_LINEAR_SPEED or np.linalg.norm(angular) > _REST_ANGULAR_SPEED:
+                return False
+        return True
+
+    def _fell_off(self, body_id: int) -> bool:
+        # The centre of mass, not the AABB: PyBullet's AABB of a tilted object is loose and
+        # can reach below the table top while the object rests on it.
+        centre = np.asarray(self._call(pybullet.getBasePositionAndOrientation, body_id)[0])
+        on_table_xy = np.all(np.abs(centre[:2] - TABLE_CENTER_XY) < TABLE_HALF_EXTENT_XY)
+        return bool(centre[2] < TABLE_HEIGHT or not on_table_xy)
+
+    # -- the scene as it is ------------------------------------------------------------
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(body.name for body in self._bodies)
+
+    def _urdf_frame(self, body_id: int) -> tuple[list[float], list[float]]:
+        """Pose of the body's URDF base-link frame (PyBullet reports its inertial frame)."""
+        com_position, com_orientation = self._call(pybullet.getBasePositionAndOrientation, body_id)
+        inertial_position, inertial_orientation = self._call(pybullet.getDynamicsInfo, body_id, -1)[3:5]
+        to_link = self._call(pybullet.invertTransform, inertial_position, inertial_orientation)
+        position, orientation = self._call(pybullet.multiplyTransforms, com_position, com_orientation, *to_link)
+        return list(position), list(orientation)
+
+    def scene_description(self) -> SceneDescription:
+        objects = []
+        for body in self._bodies:
+            position, orientation = self._urdf_frame(body.body_id)
+            low, high = self._call(pybullet.getAABB, body.body_id)
+            objects.append(
+                SceneObject(
+                    name=body.name,
+                    urdf=body.urdf,
+                    position=position,
+                    orientation=orientation,
+                    scale=self.spec.global_scaling,
+                    aabb_min=list(low),
+                    aabb_max=list(high),
+                )
+            )
+        return SceneDescription(seed=self.spec.seed, table_height=TABLE_HEIGHT, objects=objects)
+
+    def remove_object(self, name: str) -> None:
+        """Take an object out of the scene (it was picked up); the rest settle again."""
+        body = next((body for body in self._bodies if body.name == name), None)
+        if body is None:
+            raise KeyError(f"no object {name!r} in the scene (objects: {', '.join(self.object_names) or 'none'})")
+        self._call(pybullet.removeBody, body.body_id)
+        self._bodies.remove(body)
+        self._settle()  # whatever leaned on it falls now, not in the next frame's physics
+
+    # -- rendering ---------------------------------------------------------------------
+
+    def render(self) -> Rendering:
+        return self._render(self._bodies)
+
+    def render_background(self) -> Rendering:
+        """The same camera on the empty table (rendered before any object was loaded)."""
+        return self._background
+
+    def _render(self, bodies: list[_Body]) -> Rendering:
+        camera = self.spec.camera
+        _, _, rgba, depth_buffer, segmentation = self._call(
+            pybullet.getCameraImage,
+            camera.width,
+            camera.height,
+            self._view_matrix,
+            self._projection_matrix,
+            renderer=pybullet.ER_TINY_RENDERER,
+        )
+        shape = (camera.height, camera.width)
+        color = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[:, :, :3].copy()
+        buffer = np.asarray(depth_buffer, dtype=np.float64).reshape(shape)
+        near, far = camera.near, camera.far
+        depth = far * near / (far - (far - near) * buffer)
+        depth[buffer >= 1.0] = 0.0  # the far plane: nothing there
+        # Map body ids (-1 = nothing) to indices into ``bodies`` with a lookup table.
+        segmentation = np.asarray(segmentation, dtype=np.int64).reshape(shape)
+        lookup = np.full(max([self._table_id, *(body.body_id for body in bodies)]) + 2, -1, dtype=np.int32)
+        lookup[[body.body_id + 1 for body in bodies]] = np.arange(len(bodies), dtype=np.int32)
+        labels = lookup[np.clip(segmentation + 1, 0, len(lookup) - 1)]
+        return Rendering(
+            color=color,
+            depth=depth.astype(np.float32),
+            intrinsics=camera.intrinsics,
+            camera_to_base=self._camera_to_base.copy(),
+            labels=labels,
+            object_names=tuple(body.name for body in bodies),
+        )
+
+    # -- lifetime ----------------------------------------------------------------------
+
+    def close(self) -> None:
+        if self._client >= 0:
+            pybullet.disconnect(physicsClientId=self._client)
+            self._client = -1
+
+    def __enter__(self) -> "TabletopScene":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+
+def _separated(box: np.ndarray, other: np.ndarray) -> bool:
+    """Whether two xy boxes ``[[xmin, ymin], [xmax, ymax]]`` are at least the clearance apart on some axis."""
+    return bool(np.any((box[0] > other[1] + _FOOTPRINT_CLEARANCE) | (other[0] > box[1] + _FOOTPRINT_CLEARANCE)))
