@@ -13,10 +13,16 @@ test: $(STAMP)
 
 setup: $(STAMP)
 
-# open3d needs libusb at import time; systemd-analyze checks the unit in tests.
+# open3d needs libusb at import time; the service tests run systemd-analyze,
+# whose verify checks that ExecReload's /bin/kill (procps) exists.
 system-deps:
-	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
-		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
+	@missing=""; \
+	ldconfig -p | grep -q libusb-1.0.so.0 || missing="$$missing libusb-1.0-0"; \
+	command -v systemd-analyze >/dev/null || missing="$$missing systemd"; \
+	test -x /bin/kill || missing="$$missing procps"; \
+	if [ -n "$$missing" ]; then \
+		echo "installing Debian packages:$$missing"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
 $(STAMP): pyproject.toml | system-deps

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grasp_daemon.types import Frame, FrameHeader, Intrinsics
+from grasp_daemon.types import ForegroundMask, Frame, FrameHeader, Intrinsics, Segment, Segmentation
+from grasp_daemon_plugins.background_mog2 import Mog2Background, Mog2Params
+from grasp_daemon_plugins.segmentation_tabletop import TabletopParams, TabletopSegmenter
 
 TABLE_HEIGHT = 0.625
 TABLE_XY_MIN = (0.3, -0.4)
@@ -72,6 +74,12 @@ class Box:
         t_far = np.nanmin(np.maximum(t1, t2), axis=1)
         hit = (t_near <= t_far) & (t_near > 0)
         return np.where(hit, t_near, np.inf)
+
+
+def box_of(segment: Segment, boxes) -> Box:
+    """The one box the segment's centroid lies in (fails if none or several)."""
+    (box,) = [box for box in boxes if box.contains(segment.centroid[None], tolerance=0.01)[0]]
+    return box
 
 
 def look_at(position: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
@@ -159,3 +167,15 @@ def render(
 SMALL_BOX = Box(center_xy=(0.48, -0.12), size=(0.04, 0.10, 0.06), yaw_deg=30.0, color=(200, 40, 40))
 TALL_BOX = Box(center_xy=(0.62, 0.10), size=(0.07, 0.05, 0.09), yaw_deg=-20.0, color=(40, 180, 60))
 WIDE_BOX = Box(center_xy=(0.60, -0.05), size=(0.12, 0.15, 0.04), yaw_deg=10.0, color=(40, 60, 200))
+
+
+def segment_scene(
+    boxes, params: TabletopParams | None = None, **render_options
+) -> tuple[Frame, ForegroundMask, Segmentation]:
+    """Run the built-in background and segmentation stages: learn the empty table, then
+    segment a frame with ``boxes`` on it (both with 1 mm depth noise)."""
+    background_model = Mog2Background(Mog2Params())
+    background_model.apply(render(background=True, depth_noise_m=0.001, **render_options))
+    frame = render(boxes, frame_id=1, depth_noise_m=0.001, seed=1, **render_options)
+    foreground = background_model.apply(frame)
+    return frame, foreground, TabletopSegmenter(params or TabletopParams()).segment(frame, foreground)

@@ -5,37 +5,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydantic import ValidationError
-from synthetic import SMALL_BOX, TABLE_HEIGHT, TALL_BOX, Box, render
+from synthetic import SMALL_BOX, TABLE_HEIGHT, TALL_BOX, box_of, render, segment_scene
 
 from grasp_daemon.depth import smooth_depth
 from grasp_daemon.types import ForegroundMask
-from grasp_daemon_plugins.background_mog2 import Mog2Background, Mog2Params
 from grasp_daemon_plugins.segmentation_tabletop import TabletopParams, TabletopSegmenter
 
 OBJECTS = [SMALL_BOX, TALL_BOX]
 
 
-def segment_scene(boxes, params: TabletopParams | None = None, **render_options):
-    """Learn the empty table, then segment a frame with ``boxes`` on it."""
-    background_model = Mog2Background(Mog2Params())
-    background_model.apply(render(background=True, depth_noise_m=0.001, **render_options))
-    frame = render(boxes, frame_id=1, depth_noise_m=0.001, seed=1, **render_options)
-    foreground = background_model.apply(frame)
-    return frame, TabletopSegmenter(params or TabletopParams()).segment(frame, foreground)
-
-
-def box_of(segment, boxes) -> Box:
-    (box,) = [box for box in boxes if box.contains(segment.centroid[None], tolerance=0.01)[0]]
-    return box
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return segment_scene(OBJECTS)
+@pytest.fixture(scope="module", params=[(320, 240), (640, 480)], ids=["320x240", "640x480"])
+def scene(request):
+    width, height = request.param
+    return segment_scene(OBJECTS, width=width, height=height)
 
 
 def test_finds_the_table_plane(scene):
-    _, segmentation = scene
+    _, _, segmentation = scene
     table = segmentation.table
 
     assert table is not None
@@ -47,7 +33,7 @@ def test_finds_the_table_plane(scene):
 
 
 def test_finds_exactly_the_boxes_with_points_inside_their_bounds(scene):
-    _, segmentation = scene
+    _, _, segmentation = scene
 
     assert len(segmentation.segments) == len(OBJECTS)
     assert [segment.segment_id for segment in segmentation.segments] == list(range(len(OBJECTS)))
@@ -60,7 +46,7 @@ def test_finds_exactly_the_boxes_with_points_inside_their_bounds(scene):
 
 
 def test_top_faces_have_normals_pointing_up(scene):
-    _, segmentation = scene
+    _, _, segmentation = scene
     for segment in segmentation.segments:
         box = box_of(segment, OBJECTS)
         np.testing.assert_allclose(np.linalg.norm(segment.normals, axis=1), 1.0, atol=1e-6)
@@ -73,7 +59,7 @@ def test_top_faces_have_normals_pointing_up(scene):
 
 
 def test_segment_images_match_their_points(scene):
-    frame, segmentation = scene
+    frame, _, segmentation = scene
     for segment in segmentation.segments:
         u, v = segment.pixels[:, 0], segment.pixels[:, 1]
         assert segment.mask.shape == frame.depth.shape
@@ -85,7 +71,7 @@ def test_segment_images_match_their_points(scene):
 
 
 def test_scene_cloud_covers_the_whole_frame(scene):
-    frame, segmentation = scene
+    frame, _, segmentation = scene
     cloud = segmentation.scene
 
     assert len(cloud.points) == len(cloud.normals) == len(cloud.pixels) > 1000
@@ -95,16 +81,29 @@ def test_scene_cloud_covers_the_whole_frame(scene):
 
 
 def test_same_frame_same_segments():
-    first = segment_scene(OBJECTS)[1]
-    second = segment_scene(OBJECTS)[1]
+    first = segment_scene(OBJECTS)[2]
+    second = segment_scene(OBJECTS)[2]
 
     assert [len(s.points) for s in first.segments] == [len(s.points) for s in second.segments]
     for a, b in zip(first.segments, second.segments):
         np.testing.assert_array_equal(a.points, b.points)
 
 
+def test_a_wall_larger_than_the_table_is_skipped():
+    # Looking towards a wall behind the table: the wall is the largest plane in view.
+    frame = render(OBJECTS, camera_target=(0.7, 0.0, 0.8), wall_x=0.9)
+    everything = ForegroundMask(mask=np.ones(frame.depth.shape, bool), depth=smooth_depth(frame.depth), learned=False)
+
+    first_plane_only = TabletopSegmenter(TabletopParams(max_planes=1)).segment(frame, everything)
+    segmentation = TabletopSegmenter(TabletopParams()).segment(frame, everything)
+
+    assert first_plane_only.table is None
+    np.testing.assert_allclose(segmentation.table.normal, [0, 0, 1], atol=0.01)
+    assert len(segmentation.segments) == len(OBJECTS)
+
+
 def test_clusters_smaller_than_th_points_are_dropped():
-    _, segmentation = segment_scene(OBJECTS, TabletopParams(th_points=5000))
+    _, _, segmentation = segment_scene(OBJECTS, TabletopParams(th_points=5000))
 
     assert segmentation.table is not None
     assert segmentation.segments == ()

@@ -81,7 +81,9 @@ def verifiable_unit(tmp_path: Path) -> Path:
 
 def test_unit_verify_is_clean(systemd_analyze: str, verifiable_unit: Path) -> None:
     proc = _analyze(systemd_analyze, "verify", str(verifiable_unit))
-    assert proc.returncode == 0 and not _our_lines(proc), proc.stdout + proc.stderr
+    output = proc.stdout + proc.stderr
+    hint = "\n(/bin/kill comes from Debian's procps package)" if "/bin/kill" in output else ""
+    assert proc.returncode == 0 and not _our_lines(proc), output + hint
 
 
 def test_unit_verify_in_repo_only_misses_the_installed_binary(systemd_analyze: str) -> None:

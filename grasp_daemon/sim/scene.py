@@ -98,7 +98,7 @@ class SceneSpec(_Spec):
     objects: tuple[str, ...] = Field(default=(), description="URDF paths relative to pybullet_data (or absolute)")
     global_scaling: float = Field(default=DEFAULT_GLOBAL_SCALING, gt=0, description="applied to every object")
     placement_half_extent: tuple[float, float] = Field(
-        default=(0.15, 0.2), description="objects are dropped within table centre ± this (x, y), m"
+        default=(0.18, 0.24), description="objects are dropped within table centre ± this (x, y), m"
     )
     camera: CameraSpec = CameraSpec()
 

@@ -1,0 +1,175 @@
+"""``sim-camera``: publish RGB-D frames of a simulated tabletop over Zenoh.
+
+First a few frames of the empty table (``background=True``) so the daemon's
+background model can learn it, then frames of the scene with its ground-truth
+``SceneDescription`` in the header.  With a ``clear_key`` the camera listens to
+execution results and takes every lifted object off the table before the next
+frame, which turns the loop into a table-clearing demo.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+from pydantic import ValidationError
+from tqdm import tqdm
+
+from grasp_daemon.config import ZenohSettings
+from grasp_daemon.protocol import FRAME_ENCODING, encode_frame
+from grasp_daemon.sim.scene import Rendering, SceneSpec, TabletopScene
+from grasp_daemon.transport import open_session
+from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, SceneDescription
+
+log = logging.getLogger(__name__)
+
+_MAX_DEPTH_MM = np.iinfo(np.uint16).max
+_MATCHING_POLL_S = 0.02
+
+
+@dataclass(frozen=True)
+class SimCameraSummary:
+    frames_published: int  # background frames included
+    background_frames: int
+    removed_objects: tuple[str, ...]
+    objects_left: tuple[str, ...]
+    elapsed_s: float
+
+    def __str__(self) -> str:
+        rate = self.frames_published / self.elapsed_s if self.elapsed_s > 0 else 0.0
+        text = (
+            f"sim-camera: published {self.frames_published} frames ({self.background_frames} background) "
+            f"in {self.elapsed_s:.1f} s ({rate:.1f} Hz)"
+        )
+        if self.removed_objects:
+            text += f"; removed {', '.join(self.removed_objects)}"
+        return text + f"; on the table: {', '.join(self.objects_left) or 'nothing'}"
+
+
+def depth_for_wire(depth: np.ndarray, encoding: DepthEncoding) -> np.ndarray:
+    """Metric float depth as the wire wants it: uint16 millimetres (16UC1) or float32 metres (32FC1); 0 stays 0."""
+    if encoding == "16UC1":
+        return np.clip(np.rint(depth * 1000.0), 0, _MAX_DEPTH_MM).astype(DEPTH_DTYPES["16UC1"])
+    return depth.astype(DEPTH_DTYPES["32FC1"])
+
+
+def _frame_payload(
+    rendering: Rendering,
+    frame_id: int,
+    stamp_ns: int,
+    depth_encoding: DepthEncoding,
+    background: bool,
+    scene: SceneDescription | None,
+) -> bytes:
+    header = FrameHeader(
+        frame_id=frame_id,
+        stamp_ns=stamp_ns,
+        color_encoding="rgb8",
+        depth_encoding=depth_encoding,
+        background=background,
+        scene=scene,
+        **rendering.header_fields,
+    )
+    return encode_frame(header, rendering.color, depth_for_wire(rendering.depth, depth_encoding))
+
+
+def _lifted_object_listener(removals: queue.SimpleQueue):
+    """A Zenoh callback queueing the name of every object an execution lifted."""
+
+    def on_execution(sample: zenoh.Sample) -> None:
+        try:
+            result = ExecutionResult.model_validate_json(sample.payload.to_bytes())
+        except ValidationError as exc:
+            log.warning("ignoring malformed execution result on %s: %s", sample.key_expr, exc)
+            return
+        if result.success and result.object_name:
+            removals.put(result.object_name)
+
+    return on_execution
+
+
+def _wait_for_subscriber(publisher: zenoh.Publisher, timeout_s: float, stop_event: threading.Event) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not publisher.matching_status and time.monotonic() < deadline and not stop_event.is_set():
+        stop_event.wait(_MATCHING_POLL_S)
+    if not publisher.matching_status:
+        log.warning("no subscriber on %s after %.1f s; publishing anyway", publisher.key_expr, timeout_s)
+
+
+def run_sim_camera(
+    zenoh_settings: ZenohSettings,
+    key: str,
+    spec: SceneSpec,
+    frames: int | None = None,
+    rate_hz: float = 2.0,
+    background_frames: int = 2,
+    depth_encoding: DepthEncoding = "16UC1",
+    clear_key: str | None = None,
+    progress: bool = False,
+    stop_event: threading.Event | None = None,
+    wait_for_subscriber_s: float = 5.0,
+) -> SimCameraSummary:
+    """Publish ``background_frames`` empty-table frames, then ``frames`` scene frames (None: until
+    ``stop_event`` is set or Ctrl-C), at ``rate_hz``.  Frame ids count from 0 across both.
+
+    Publishing starts once a subscriber matches ``key`` or after ``wait_for_subscriber_s``, so
+    a daemon started just before does not miss the background frames.
+    """
+    if rate_hz <= 0:
+        raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+    stop_event = stop_event or threading.Event()
+    removals: queue.SimpleQueue[str] = queue.SimpleQueue()
+    removed: list[str] = []
+    published = 0
+    period_s = 1.0 / rate_hz
+    total = None if frames is None else background_frames + frames
+    with TabletopScene(spec) as scene:
+        log.info("sim-camera: %d objects on the table: %s", len(scene.object_names), ", ".join(scene.object_names))
+        session = open_session(zenoh_settings)
+        bar = tqdm(total=total, unit="frame", desc=f"sim-camera {key}", disable=not progress)
+        started = time.monotonic()
+        try:
+            publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+            if clear_key is not None:
+                session.declare_subscriber(clear_key, _lifted_object_listener(removals))
+            _wait_for_subscriber(publisher, wait_for_subscriber_s, stop_event)
+            started = next_frame_at = time.monotonic()
+            while (total is None or published < total) and not stop_event.is_set():
+                while not removals.empty():
+                    name = removals.get()
+                    try:
+                        scene.remove_object(name)
+                    except KeyError as exc:
+                        log.warning("cannot clear %s: %s", name, exc.args[0])
+                        continue
+                    removed.append(name)
+                    log.info("sim-camera: %s was lifted, removed it", name)
+                background = published < background_frames
+                stamp_ns = time.time_ns()
+                if background:
+                    payload = _frame_payload(scene.render_background(), published, stamp_ns, depth_encoding, True, None)
+                else:
+                    payload = _frame_payload(scene.render(), published, stamp_ns, depth_encoding, False, scene.scene_description())
+                publisher.put(payload)
+                published += 1
+                bar.update()
+                # Keep the rate without bursting to catch up after a slow frame.
+                next_frame_at = max(next_frame_at + period_s, time.monotonic())
+                stop_event.wait(next_frame_at - time.monotonic())
+        except KeyboardInterrupt:
+            log.info("sim-camera: interrupted")
+        finally:
+            bar.close()
+            session.close()  # an open session keeps Zenoh's threads alive and hangs interpreter exit
+        return SimCameraSummary(
+            frames_published=published,
+            background_frames=min(published, background_frames),
+            removed_objects=tuple(removed),
+            objects_left=scene.object_names,
+            elapsed_s=time.monotonic() - started,
+        )

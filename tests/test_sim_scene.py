@@ -1,0 +1,209 @@
+"""The PyBullet tabletop and the sim-camera publisher, with real PyBullet and real Zenoh on loopback."""
+
+from __future__ import annotations
+
+import queue
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+from grasp_daemon.config import ZenohSettings
+from grasp_daemon.geometry import backproject, transform_points
+from grasp_daemon.protocol import FRAME_ENCODING, decode_frame
+from grasp_daemon.sim.camera import run_sim_camera
+from grasp_daemon.sim.scene import (
+    TABLE_HEIGHT,
+    CameraSpec,
+    SceneSpec,
+    TabletopScene,
+    parse_object_spec,
+    pick_objects,
+)
+from grasp_daemon.transport import open_session
+from grasp_daemon.types import ExecutionResult, GraspPose
+
+SMALL_CAMERA = CameraSpec(width=320, height=240)
+TABLE_TOLERANCE = 0.003  # m
+AABB_TOLERANCE = 0.003  # m
+
+
+def small_spec(seed: int = 3, count: int = 4) -> SceneSpec:
+    return SceneSpec.from_object_spec("random:0-399", count, seed, camera=SMALL_CAMERA)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    with TabletopScene(small_spec()) as built:
+        yield built
+
+
+def base_points(depth: np.ndarray, rendering, mask: np.ndarray | None = None) -> np.ndarray:
+    points, _ = backproject(depth, rendering.intrinsics, mask)
+    return transform_points(rendering.camera_to_base, points)
+
+
+def test_same_seed_gives_the_same_scene():
+    with TabletopScene(small_spec(seed=11)) as first, TabletopScene(small_spec(seed=11)) as second:
+        description = first.scene_description()
+        assert description == second.scene_description()
+        assert np.array_equal(first.render().depth, second.render().depth)
+    with TabletopScene(small_spec(seed=12)) as other:
+        assert other.scene_description() != description
+
+
+def test_scene_description_names_every_object_once(scene):
+    description = scene.scene_description()
+    assert description.seed == 3 and description.table_height == TABLE_HEIGHT
+    assert len(description.objects) == 4
+    assert len({obj.name for obj in description.objects}) == 4
+    for obj in description.objects:
+        assert obj.urdf.startswith("random_urdfs/") and obj.name == "random_urdfs/" + obj.urdf.split("/")[1]
+        assert obj.scale == scene.spec.global_scaling
+        assert obj.aabb_max[2] > TABLE_HEIGHT and obj.position[2] > TABLE_HEIGHT
+
+
+def test_object_spec_ranges_names_and_combinations():
+    assert parse_object_spec("random:3-5") == [f"random_urdfs/00{i}/00{i}.urdf" for i in (3, 4, 5)]
+    assert parse_object_spec("random:7") == ["random_urdfs/007/007.urdf"]
+    assert parse_object_spec("teddy_vhacd.urdf, objects/mug.urdf,duck_vhacd.urdf") == [
+        "duck_vhacd.urdf", "objects/mug.urdf", "teddy_vhacd.urdf"
+    ]
+    combined = parse_object_spec("random:20,duck_vhacd.urdf,random:0-9,random:5")
+    assert combined == sorted(combined) and len(combined) == 12
+    assert len(parse_object_spec("random:0-399")) == 400
+
+
+@pytest.mark.parametrize(
+    ("spec", "bad_part"),
+    [
+        ("random:5-2", "random:5-2"),
+        ("random:abc", "random:abc"),
+        ("random:1-2-3", "random:1-2-3"),
+        ("random:990-1000", "random:990-1000"),
+        ("random:1,no_such_thing.urdf", "no_such_thing.urdf"),
+        ("objects/mug.obj", "objects/mug.obj"),
+        ("random:1,,duck_vhacd.urdf", "empty part"),
+    ],
+)
+def test_object_spec_errors_name_the_bad_part(spec, bad_part):
+    with pytest.raises(ValueError, match=bad_part):
+        parse_object_spec(spec)
+
+
+def test_picking_is_seeded_and_repeats_only_when_it_must():
+    first = pick_objects("random:0-399", 5, np.random.default_rng(4))
+    assert first == pick_objects("random:0-399", 5, np.random.default_rng(4))
+    assert len(set(first)) == 5
+    assert pick_objects("duck_vhacd.urdf", 3, np.random.default_rng(0)) == ["duck_vhacd.urdf"] * 3
+    with pytest.raises(ValueError, match="count"):
+        pick_objects("random:0-9", -1, np.random.default_rng(0))
+    spec = SceneSpec.from_object_spec("duck_vhacd.urdf", 2, 0, camera=SMALL_CAMERA)
+    with TabletopScene(spec) as ducks:
+        assert set(ducks.object_names) == {"duck_vhacd#1", "duck_vhacd#2"}
+
+
+def test_backprojected_depth_lands_on_the_table_and_inside_the_objects(scene):
+    rendering = scene.render()
+    assert rendering.color.shape == (240, 320, 3) and rendering.color.dtype == np.uint8
+    assert rendering.depth.dtype == np.float32 and np.all(rendering.depth > 0)
+    table = base_points(rendering.depth, rendering, rendering.labels == -1)
+    assert np.abs(table[:, 2] - TABLE_HEIGHT).max() < TABLE_TOLERANCE
+    for obj in scene.scene_description().objects:
+        mask = rendering.object_mask(obj.name)
+        assert mask.sum() > 50, f"{obj.name} barely visible"
+        points = base_points(rendering.depth, rendering, mask)
+        assert np.all(points >= np.subtract(obj.aabb_min, AABB_TOLERANCE)), obj.name
+        assert np.all(points <= np.add(obj.aabb_max, AABB_TOLERANCE)), obj.name
+
+
+def test_removed_object_vanishes_from_render_and_description():
+    with TabletopScene(small_spec()) as scene:
+        before = scene.render()
+        gone = scene.object_names[0]
+        where_it_was = before.object_mask(gone)
+        scene.remove_object(gone)
+        after = scene.render()
+        assert gone not in after.object_names
+        assert gone not in [obj.name for obj in scene.scene_description().objects]
+        uncovered = where_it_was & (after.labels == -1)  # neighbours may have slid into part of its spot
+        assert uncovered.sum() > 0.9 * where_it_was.sum()
+        assert np.abs(base_points(after.depth, after, uncovered)[:, 2] - TABLE_HEIGHT).max() < TABLE_TOLERANCE
+        with pytest.raises(KeyError, match=gone):
+            scene.remove_object(gone)
+
+
+def test_background_shows_the_empty_table(scene):
+    background = scene.render_background()
+    assert np.all(background.labels == -1) and background.object_names == ()
+    table = base_points(background.depth, background)
+    assert len(table) == background.depth.size
+    assert np.abs(table[:, 2] - TABLE_HEIGHT).max() < TABLE_TOLERANCE
+    assert np.array_equal(background.camera_to_base, scene.render().camera_to_base)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def lifted(object_name: str) -> bytes:
+    pose = GraspPose.from_axes(
+        np.array([0.5, 0.0, 0.7]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]),
+        width=0.04, score=1.0, detector="test", frame_id=0, stamp_ns=0, segment_id=0,
+    )
+    return ExecutionResult(
+        pose=pose, success=True, reason="lifted", object_name=object_name, world="scene_description",
+        sim_time_s=1.0, wall_time_s=0.1, executor="test",
+    ).model_dump_json().encode()
+
+
+def test_sim_camera_publishes_decodable_frames_and_clears_lifted_objects():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    received: queue.SimpleQueue = queue.SimpleQueue()
+    subscriber_side = open_session(ZenohSettings(mode="peer", listen=[endpoint]))
+    try:
+        subscriber_side.declare_subscriber("test/rgbd", received.put)
+        stop = threading.Event()
+        summaries = []
+        camera = threading.Thread(
+            target=lambda: summaries.append(
+                run_sim_camera(
+                    ZenohSettings(mode="peer", connect=[endpoint]),
+                    key="test/rgbd",
+                    spec=small_spec(count=2),
+                    frames=None,
+                    rate_hz=20.0,
+                    background_frames=2,
+                    depth_encoding="32FC1",
+                    clear_key="test/executions",
+                    stop_event=stop,
+                    wait_for_subscriber_s=10.0,
+                )
+            )
+        )
+        camera.start()
+        frames = []
+        try:
+            while not frames or frames[-1].header.scene is None or len(frames[-1].header.scene.objects) == 2:
+                sample = received.get(timeout=10)
+                assert str(sample.encoding) == FRAME_ENCODING
+                frames.append(decode_frame(sample.payload.to_bytes()))
+                if len(frames) == 3:
+                    target = frames[-1].header.scene.objects[0].name
+                    subscriber_side.put("test/executions", b"{not json")
+                    subscriber_side.put("test/executions", lifted(target))
+        finally:
+            stop.set()
+            camera.join(timeout=10)
+    finally:
+        subscriber_side.close()
+    ids = [frame.frame_id for frame in frames]
+    assert ids == list(range(len(frames)))
+    assert [frame.header.background for frame in frames[:3]] == [True, True, False]
+    assert frames[0].header.scene is None and frames[2].header.scene.seed == 3
+    assert frames[0].depth.shape == (240, 320) and frames[0].header.depth_encoding == "32FC1"
+    assert target not in [obj.name for obj in frames[-1].header.scene.objects]
+    assert summaries and summaries[0].removed_objects == (target,)
