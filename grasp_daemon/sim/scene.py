@@ -53,7 +53,7 @@ _REST_LINEAR_SPEED = 2e-3  # m/s
 _REST_ANGULAR_SPEED = 2e-2  # rad/s
 _PLACEMENT_ATTEMPTS = 30
 _PLACEMENT_ROUNDS = 3  # drop, settle, re-place what fell off; after that it is left out
-_FOOTPRINT_CLEARANCE = 0.01  # m between objects' xy bounding boxes when dropped
+_CLEARANCE = 0.01  # m between a dropped object and the others
 
 
 class _Spec(BaseModel):
@@ -290,18 +290,16 @@ class TabletopScene:
     def _place(self, name: str, urdf: str, rng: np.random.Generator) -> _Body | None:
         """Load one object at a random free spot just above the table, or None if there is none."""
         yaw = rng.uniform(-math.pi, math.pi)
-        body_id = self._call(pybullet.loadURDF, urdf, [0.0, 0.0, 0.0], _yaw_quaternion(yaw), globalScaling=self.spec.global_scaling)
-        # Bounds relative to the inertial frame, which is what resetBasePositionAndOrientation moves.
-        com = np.asarray(self._call(pybullet.getBasePositionAndOrientation, body_id)[0])
-        low, high = (np.asarray(corner) - com for corner in self._call(pybullet.getAABB, body_id))
-        occupied = [np.asarray(self._call(pybullet.getAABB, body.body_id))[:, :2] for body in self._bodies]
+        orientation = _yaw_quaternion(yaw)
+        body_id = self._call(pybullet.loadURDF, urdf, [0.0, 0.0, 0.0], orientation, globalScaling=self.spec.global_scaling)
+        # Height of the lowest point under the inertial frame, which is what resetBasePositionAndOrientation moves.
+        com = self._call(pybullet.getBasePositionAndOrientation, body_id)[0]
+        drop_z = TABLE_HEIGHT + _DROP_GAP + com[2] - self._call(pybullet.getAABB, body_id)[0][2]
         centre, half = np.asarray(TABLE_CENTER_XY), np.asarray(self.spec.placement_half_extent)
         for _ in range(_PLACEMENT_ATTEMPTS):
-            xy = rng.uniform(centre - half, centre + half)
-            footprint = np.stack([low[:2] + xy, high[:2] + xy])
-            if all(_separated(footprint, other) for other in occupied):
-                position = [xy[0], xy[1], TABLE_HEIGHT + _DROP_GAP - low[2]]
-                self._call(pybullet.resetBasePositionAndOrientation, body_id, position, _yaw_quaternion(yaw))
+            x, y = rng.uniform(centre - half, centre + half)
+            self._call(pybullet.resetBasePositionAndOrientation, body_id, [x, y, drop_z], orientation)
+            if not any(self._call(pybullet.getClosestPoints, body_id, other.body_id, _CLEARANCE) for other in self._bodies):
                 return _Body(name, urdf, body_id)
         self._call(pybullet.removeBody, body_id)
         log.warning("scene seed %d: no free spot for %s, left out", self.spec.seed, name)
@@ -421,7 +419,3 @@ class TabletopScene:
     def __exit__(self, *_exc) -> None:
         self.close()
 
-
-def _separated(box: np.ndarray, other: np.ndarray) -> bool:
-    """Whether two xy boxes ``[[xmin, ymin], [xmax, ymax]]`` are at least the clearance apart on some axis."""
-    return bool(np.any((box[0] > other[1] + _FOOTPRINT_CLEARANCE) | (other[0] > box[1] + _FOOTPRINT_CLEARANCE)))
