@@ -177,7 +177,12 @@ def _empty_scene() -> SceneCloud:
 
 
 def _voxelise(points: np.ndarray, voxel_size: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(voxel index of each point, index of the first point of each voxel)``."""
+    """``(voxel index of each point, index of the first point of each voxel)``.
+
+    Unlike open3d's voxel_down_sample, which averages, this keeps one real point
+    per voxel: scene points keep their pixel, and every full-resolution point
+    knows its voxel, so DBSCAN on voxels labels all points without a search.
+    """
     cells = np.floor(points / voxel_size).astype(np.int64)
     cells -= cells.min(axis=0)
     extent = cells.max(axis=0) + 1
@@ -202,12 +207,14 @@ def _inside_convex_polygon(xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     twice_area = np.sum(polygon[:, 0] * following[:, 1] - following[:, 0] * polygon[:, 1])
     if len(polygon) < 3 or twice_area == 0:
         return np.zeros(len(xy), dtype=bool)
-    edges = following - polygon
     # Cross product of each edge with the vector to the point: the same sign for every
     # edge means inside.  Multiplying by the winding makes that sign non-negative.
-    offsets = xy[:, None, :] - polygon[None, :, :]
-    cross = edges[None, :, 0] * offsets[:, :, 1] - edges[None, :, 1] * offsets[:, :, 0]
-    return np.all(cross * np.sign(twice_area) >= 0, axis=1)
+    # One edge at a time keeps memory at O(points) for a frame full of candidates.
+    winding = np.sign(twice_area)
+    inside = np.ones(len(xy), dtype=bool)
+    for (x0, y0), (x1, y1) in zip(polygon, following):
+        inside &= winding * ((x1 - x0) * (xy[:, 1] - y0) - (y1 - y0) * (xy[:, 0] - x0)) >= 0
+    return inside
 
 
 @hookimpl

@@ -8,7 +8,7 @@ from pydantic import ValidationError
 from synthetic import SMALL_BOX, TABLE_HEIGHT, TALL_BOX, box_of, render, segment_scene
 
 from grasp_daemon.depth import smooth_depth
-from grasp_daemon.types import ForegroundMask
+from grasp_daemon.types import ForegroundMask, Frame
 from grasp_daemon_plugins.segmentation_tabletop import TabletopParams, TabletopSegmenter
 
 OBJECTS = [SMALL_BOX, TALL_BOX]
@@ -126,7 +126,7 @@ def test_no_horizontal_plane_gives_no_table_and_no_segments():
     rolled = np.eye(4)
     rolled[:3, :3] = [[1, 0, 0], [0, np.cos(roll), -np.sin(roll)], [0, np.sin(roll), np.cos(roll)]]
     tilted_header = frame.header.model_copy(update={"camera_to_base": (rolled @ frame.camera_to_base).tolist()})
-    tilted = type(frame)(header=tilted_header, color=frame.color, depth=frame.depth)
+    tilted = Frame(header=tilted_header, color=frame.color, depth=frame.depth)
     everything = ForegroundMask(mask=np.ones(frame.depth.shape, bool), depth=smooth_depth(frame.depth), learned=False)
 
     segmentation = TabletopSegmenter(TabletopParams()).segment(tilted, everything)

@@ -7,13 +7,15 @@ import socket
 import threading
 
 import numpy as np
+import pybullet
 import pytest
 
 from grasp_daemon.config import ZenohSettings
-from grasp_daemon.geometry import backproject, transform_points
+from grasp_daemon.geometry import backproject, project, transform_points
 from grasp_daemon.protocol import FRAME_ENCODING, decode_frame
 from grasp_daemon.sim.camera import run_sim_camera
 from grasp_daemon.sim.scene import (
+    PYBULLET_DATA,
     TABLE_HEIGHT,
     CameraSpec,
     SceneSpec,
@@ -109,13 +111,30 @@ def test_backprojected_depth_lands_on_the_table_and_inside_the_objects(scene):
     assert rendering.color.shape == (240, 320, 3) and rendering.color.dtype == np.uint8
     assert rendering.depth.dtype == np.float32 and np.all(rendering.depth > 0)
     table = base_points(rendering.depth, rendering, rendering.labels == -1)
-    assert np.abs(table[:, 2] - TABLE_HEIGHT).max() < TABLE_TOLERANCE
+    # Far inside TABLE_TOLERANCE: half a pixel of error in cy would already cost ~0.4 mm.
+    assert np.abs(table[:, 2] - TABLE_HEIGHT).max() < 1e-4
     for obj in scene.scene_description().objects:
         mask = rendering.object_mask(obj.name)
         assert mask.sum() > 50, f"{obj.name} barely visible"
         points = base_points(rendering.depth, rendering, mask)
         assert np.all(points >= np.subtract(obj.aabb_min, AABB_TOLERANCE)), obj.name
         assert np.all(points <= np.add(obj.aabb_max, AABB_TOLERANCE)), obj.name
+
+
+def test_intrinsics_match_pybullet_to_a_fraction_of_a_pixel():
+    """Spheres' pixel centroids land where the intrinsics project their centres (also for a
+    non-4:3 image), so back-projection is accurate to sub-pixel."""
+    camera = CameraSpec(width=200, height=120)
+    spec = SceneSpec(seed=2, objects=("sphere_small.urdf",) * 3, global_scaling=1.0, camera=camera)
+    projection = np.reshape(pybullet.computeProjectionMatrixFOV(camera.fov_deg, 200 / 120, camera.near, camera.far), (4, 4)).T
+    assert camera.intrinsics.fx == pytest.approx(100 * projection[0, 0], rel=1e-6)
+    assert camera.intrinsics.fy == pytest.approx(60 * projection[1, 1], rel=1e-6)
+    with TabletopScene(spec) as scene:
+        rendering = scene.render()
+        for obj in scene.scene_description().objects:
+            rows, columns = np.nonzero(rendering.object_mask(obj.name))
+            expected = project(np.array(obj.position), rendering.intrinsics, rendering.camera_to_base)[0]
+            assert np.abs([columns.mean(), rows.mean()] - expected).max() < 0.25, obj.name
 
 
 def test_removed_object_vanishes_from_render_and_description():
@@ -207,3 +226,20 @@ def test_sim_camera_publishes_decodable_frames_and_clears_lifted_objects():
     assert frames[0].depth.shape == (240, 320) and frames[0].header.depth_encoding == "32FC1"
     assert target not in [obj.name for obj in frames[-1].header.scene.objects]
     assert summaries and summaries[0].removed_objects == (target,)
+
+
+def test_described_pose_reloads_the_object_where_it_is():
+    """Position/orientation are the URDF base frame (not PyBullet's inertial frame), so an
+    executor that loads the URDF at them gets the object exactly where it rests."""
+    spec = SceneSpec(seed=1, objects=("teddy_vhacd.urdf", "duck_vhacd.urdf", "objects/mug.urdf"), camera=SMALL_CAMERA)
+    with TabletopScene(spec) as scene:
+        description = scene.scene_description()
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        pybullet.setAdditionalSearchPath(str(PYBULLET_DATA), physicsClientId=client)
+        for obj in description.objects:
+            body = pybullet.loadURDF(obj.urdf, obj.position, obj.orientation, globalScaling=obj.scale, physicsClientId=client)
+            low, high = pybullet.getAABB(body, physicsClientId=client)
+            assert np.allclose(low, obj.aabb_min, atol=1e-4) and np.allclose(high, obj.aabb_max, atol=1e-4), obj.name
+    finally:
+        pybullet.disconnect(physicsClientId=client)

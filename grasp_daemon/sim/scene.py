@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -94,7 +95,7 @@ class CameraSpec(_Spec):
 class SceneSpec(_Spec):
     """Everything that determines a scene: the same spec gives the same scene."""
 
-    seed: int = 0
+    seed: int = Field(default=0, ge=0)
     objects: tuple[str, ...] = Field(default=(), description="URDF paths relative to pybullet_data (or absolute)")
     global_scaling: float = Field(default=DEFAULT_GLOBAL_SCALING, gt=0, description="applied to every object")
     placement_half_extent: tuple[float, float] = Field(
@@ -176,14 +177,12 @@ def object_label(urdf: str) -> str:
 def unique_object_names(urdfs: tuple[str, ...] | list[str]) -> list[str]:
     """One name per object; a label used more than once gets ``#1``, ``#2``, ... in spec order."""
     labels = [object_label(urdf) for urdf in urdfs]
-    seen: dict[str, int] = {}
+    uses = Counter(labels)
+    seen: Counter[str] = Counter()
     names = []
     for label in labels:
-        if labels.count(label) == 1:
-            names.append(label)
-            continue
-        seen[label] = seen.get(label, 0) + 1
-        names.append(f"{label}#{seen[label]}")
+        seen[label] += 1
+        names.append(label if uses[label] == 1 else f"{label}#{seen[label]}")
     return names
 
 
@@ -217,7 +216,7 @@ class Rendering:
         return self.labels == self.object_names.index(name)
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Body:
     name: str
     urdf: str
@@ -253,16 +252,17 @@ class TabletopScene:
         self._call(pybullet.setAdditionalSearchPath, str(PYBULLET_DATA))
         self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
         self._call(pybullet.setTimeStep, _TIME_STEP)
-        self._view_matrix = self._call(pybullet.computeViewMatrix, self.spec.camera.eye, self.spec.camera.target, self.spec.camera.up)
         camera = self.spec.camera
+        self._view_matrix = self._call(pybullet.computeViewMatrix, camera.eye, camera.target, camera.up)
         self._projection_matrix = self._call(
             pybullet.computeProjectionMatrixFOV, camera.fov_deg, camera.width / camera.height, camera.near, camera.far
         )
         # OpenGL view matrix maps base -> GL camera (x right, y up, z backward); flip y, z for OpenCV.
         gl_camera_to_base = np.linalg.inv(np.asarray(self._view_matrix, dtype=np.float64).reshape(4, 4).T)
         self._camera_to_base = gl_camera_to_base @ np.diag([1.0, -1.0, -1.0, 1.0])
+        # Turned 90° so the long side runs left-right in front of the robot.
         self._table_id = self._call(
-            pybullet.loadURDF, TABLE_URDF, [TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], 0.0], _yaw_quaternion(math.pi / 2), useFixedBase=True
+            pybullet.loadURDF, TABLE_URDF, [*TABLE_CENTER_XY, 0.0], _yaw_quaternion(math.pi / 2), useFixedBase=True
         )
         self._background = self._render([])
         self._drop_objects(np.random.default_rng([self.spec.seed, 0]))
@@ -277,11 +277,7 @@ class TabletopScene:
                 if body is not None:
                     self._bodies.append(body)
             self._settle()
-            fallen = [body for body in self._bodies if self._fell_off(body.body_id)]
-            for body in fallen:
-                self._call(pybullet.removeBody, body.body_id)
-                self._bodies.remove(body)
-            pending = [(body.name, body.urdf) for body in fallen]
+            pending = [(body.name, body.urdf) for body in self._remove_fallen()]
             if not pending:
                 return
         log.warning("scene seed %d: left out %s (fell off the table %d times)", self.spec.seed,
@@ -318,6 +314,14 @@ class TabletopScene:
             if np.linalg.norm(linear) > _REST_LINEAR_SPEED or np.linalg.norm(angular) > _REST_ANGULAR_SPEED:
                 return False
         return True
+
+    def _remove_fallen(self) -> list[_Body]:
+        """Take out the objects that left the table (there is no floor: they would fall forever)."""
+        fallen = [body for body in self._bodies if self._fell_off(body.body_id)]
+        for body in fallen:
+            self._call(pybullet.removeBody, body.body_id)
+            self._bodies.remove(body)
+        return fallen
 
     def _fell_off(self, body_id: int) -> bool:
         # The centre of mass, not the AABB: PyBullet's AABB of a tilted object is loose and
@@ -366,6 +370,8 @@ class TabletopScene:
         self._call(pybullet.removeBody, body.body_id)
         self._bodies.remove(body)
         self._settle()  # whatever leaned on it falls now, not in the next frame's physics
+        for fallen in self._remove_fallen():
+            log.info("scene seed %d: %s fell off the table when %s was removed", self.spec.seed, fallen.name, name)
 
     # -- rendering ---------------------------------------------------------------------
 
@@ -396,7 +402,7 @@ class TabletopScene:
         segmentation = np.asarray(segmentation, dtype=np.int64).reshape(shape)
         lookup = np.full(max([self._table_id, *(body.body_id for body in bodies)]) + 2, -1, dtype=np.int32)
         lookup[[body.body_id + 1 for body in bodies]] = np.arange(len(bodies), dtype=np.int32)
-        labels = lookup[np.clip(segmentation + 1, 0, len(lookup) - 1)]
+        labels = lookup[segmentation + 1]
         return Rendering(
             color=color,
             depth=depth.astype(np.float32),
