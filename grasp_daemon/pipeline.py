@@ -68,7 +68,7 @@ class Pipeline:
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(DetectionInput(frame, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
-            kept, _dropped = filter_grasps(proposed, config.grasp_filter)
+            kept, filtered_out = filter_grasps(proposed, config.grasp_filter)
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())
         message = GraspMessage(
@@ -76,6 +76,7 @@ class Pipeline:
             stamp_ns=frame.header.stamp_ns,
             detector=self.detector_name,
             poses=kept,
+            filtered_out=filtered_out,
             latency_ms={name: round(value, 3) for name, value in latency.items()},
         )
         return PipelineResult(frame=frame, segmentation=segmentation, message=message)

@@ -304,6 +304,9 @@ class GraspMessage(_Strict):
     stamp_ns: int
     detector: str
     poses: list[GraspPose]
+    filtered_out: dict[str, int] = Field(
+        default_factory=dict, description="detector poses the grasp filter dropped, by reason"
+    )
     latency_ms: dict[str, float] = Field(description="per-stage processing time for this frame")
 
 
