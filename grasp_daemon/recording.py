@@ -9,6 +9,7 @@ with the recorded spacing, so what the daemon sees is what the camera sent.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -16,15 +17,17 @@ from pathlib import Path
 from typing import Iterator
 
 import zenoh
-from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 from tqdm import tqdm
 
 from grasp_daemon.config import ZenohSettings
 from grasp_daemon.protocol import FRAME_ENCODING, FrameError, decode_header
-from grasp_daemon.transport import open_session
+from grasp_daemon.transport import close_after_sending, open_session, wait_for_subscriber
 
 PROFILE = "grasp-daemon"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -71,14 +74,13 @@ def record(
 
         session = open_session(settings)
         try:
-            subscriber = session.declare_subscriber(key, on_sample)
+            session.declare_subscriber(key, on_sample)
             stop.wait(duration_s)
+        finally:  # also on Ctrl-C: a finished file is readable, an unfinished one is not
             stop.set()
-            subscriber.undeclare()
-        finally:
             session.close()
-        with lock:
-            writer.finish()
+            with lock:
+                writer.finish()
     bar.close()
     return written
 
@@ -86,11 +88,15 @@ def record(
 def read_frames(path: Path, key: str | None = None) -> Iterator[RecordedFrame]:
     """The frames of a recording in log-time order (from the channel ``key``, or every frame channel)."""
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for _schema, channel, message in reader.iter_messages():
-            if channel.message_encoding != FRAME_ENCODING or (key is not None and channel.topic != key):
-                continue
-            yield RecordedFrame(message.log_time, message.data)
+        # Streaming, not seeking: a recording cut short (power loss, kill -9) still yields
+        # every frame written before the cut.
+        reader = NonSeekingReader(stream)
+        try:
+            for _schema, channel, message in reader.iter_messages():
+                if channel.message_encoding == FRAME_ENCODING and (key is None or channel.topic == key):
+                    yield RecordedFrame(message.log_time, message.data)
+        except (McapError, EndOfFile) as exc:
+            log.warning("%s: recording ends early (%s); replaying what was read", path, exc)
 
 
 def replay(
@@ -101,7 +107,7 @@ def replay(
     loops: int = 1,
     stop: threading.Event | None = None,
     progress: bool = False,
-    startup_delay_s: float = 0.5,
+    wait_for_subscriber_s: float = 5.0,
 ) -> int:
     """Publish a recording's frames on ``key``.  ``rate`` scales the recorded spacing
     (2.0 = twice as fast; 0 = as fast as possible).  Returns the frames published."""
@@ -113,7 +119,7 @@ def replay(
     session = open_session(settings)
     try:
         publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
-        stop.wait(startup_delay_s)  # let the transport connect before the first frame
+        wait_for_subscriber(publisher, wait_for_subscriber_s, stop)
         with tqdm(total=len(recorded) * loops, unit="frame", desc=f"replaying {path.name}", disable=not progress) as bar:
             for _ in range(loops):
                 started = time.monotonic()
@@ -128,7 +134,6 @@ def replay(
                     publisher.put(frame.payload)
                     published += 1
                     bar.update()
-        publisher.undeclare()
     finally:
-        session.close()
+        close_after_sending(session)
     return published

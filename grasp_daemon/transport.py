@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import json
+import logging
+import threading
+import time
 
 import zenoh
 
 from grasp_daemon.config import ZenohSettings
+
+log = logging.getLogger(__name__)
 
 
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
@@ -20,3 +25,24 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
     return zenoh.open(zenoh_config(settings))
+
+
+# Zenoh sends puts asynchronously: closing right after the last put can lose it.
+CLOSE_LINGER_S = 0.5
+
+
+def close_after_sending(session: zenoh.Session) -> None:
+    """Close a session that has just published, giving its queued samples time to leave."""
+    time.sleep(CLOSE_LINGER_S)
+    session.close()
+
+
+def wait_for_subscriber(publisher: zenoh.Publisher, timeout_s: float, stop: threading.Event) -> bool:
+    """Wait until some subscriber matches the publisher's key (samples put before that are lost)."""
+    deadline = time.monotonic() + timeout_s
+    while not publisher.matching_status.matching and time.monotonic() < deadline and not stop.is_set():
+        stop.wait(0.05)
+    if not publisher.matching_status.matching:
+        log.warning("no subscriber on %s after %.1f s; publishing anyway", publisher.key_expr, timeout_s)
+        return False
+    return True

@@ -23,13 +23,12 @@ from tqdm import tqdm
 from grasp_daemon.config import ZenohSettings
 from grasp_daemon.protocol import FRAME_ENCODING, encode_frame
 from grasp_daemon.sim.scene import Rendering, SceneSpec, TabletopScene
-from grasp_daemon.transport import open_session
+from grasp_daemon.transport import close_after_sending, open_session, wait_for_subscriber
 from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, SceneDescription
 
 log = logging.getLogger(__name__)
 
 _MAX_DEPTH_MM = np.iinfo(np.uint16).max
-_MATCHING_POLL_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -93,14 +92,6 @@ def _lifted_object_listener(removals: queue.SimpleQueue):
     return on_execution
 
 
-def _wait_for_subscriber(publisher: zenoh.Publisher, timeout_s: float, stop_event: threading.Event) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not publisher.matching_status and time.monotonic() < deadline and not stop_event.is_set():
-        stop_event.wait(_MATCHING_POLL_S)
-    if not publisher.matching_status:
-        log.warning("no subscriber on %s after %.1f s; publishing anyway", publisher.key_expr, timeout_s)
-
-
 def run_sim_camera(
     zenoh_settings: ZenohSettings,
     key: str,
@@ -137,7 +128,7 @@ def run_sim_camera(
             publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
             if clear_key is not None:
                 session.declare_subscriber(clear_key, _lifted_object_listener(removals))
-            _wait_for_subscriber(publisher, wait_for_subscriber_s, stop_event)
+            wait_for_subscriber(publisher, wait_for_subscriber_s, stop_event)
             started = next_frame_at = time.monotonic()
             while (total is None or published < total) and not stop_event.is_set():
                 while not removals.empty():
@@ -165,7 +156,7 @@ def run_sim_camera(
             log.info("sim-camera: interrupted")
         finally:
             bar.close()
-            session.close()  # an open session keeps Zenoh's threads alive and hangs interpreter exit
+            close_after_sending(session)  # an open session keeps Zenoh's threads alive and hangs interpreter exit
         return SimCameraSummary(
             frames_published=published,
             background_frames=min(published, background_frames),

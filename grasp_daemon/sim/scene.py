@@ -425,3 +425,36 @@ class TabletopScene:
     def __exit__(self, *_exc) -> None:
         self.close()
 
+
+
+# -- loading a described scene into another client (the grasp simulator's) ---------------
+
+
+def _urdf_path(urdf: str) -> str:
+    path = Path(urdf)
+    return str(path if path.is_absolute() else PYBULLET_DATA / path)
+
+
+def load_table(client: int) -> int:
+    """Load the table into a PyBullet client exactly where ``TabletopScene`` puts it; its body id."""
+    return pybullet.loadURDF(
+        _urdf_path(TABLE_URDF),
+        [*TABLE_CENTER_XY, 0.0],
+        _yaw_quaternion(math.pi / 2),
+        useFixedBase=True,
+        physicsClientId=client,
+    )
+
+
+def load_scene_objects(client: int, description: SceneDescription) -> dict[str, int]:
+    """Load a description's objects into a PyBullet client at their poses; name -> body id.
+
+    ``SceneObject.position``/``orientation`` are the URDF base-link frame, which is
+    what ``loadURDF`` places (PyBullet then reports the inertial frame).
+    """
+    return {
+        obj.name: pybullet.loadURDF(
+            _urdf_path(obj.urdf), obj.position, obj.orientation, globalScaling=obj.scale, physicsClientId=client
+        )
+        for obj in description.objects
+    }

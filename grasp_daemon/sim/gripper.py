@@ -1,0 +1,676 @@
+"""A simulated parallel-jaw gripper: does a grasp pose lift the object?
+
+The hand is a free-floating Franka Panda hand: the palm is the Panda hand's
+collision mesh from pybullet_data (``franka_panda/meshes/collision/hand.obj``,
+its convex hull), the fingers are boxes with the Panda finger pads' size on
+two prismatic joints, coupled by a gear constraint as the Panda's fingers are
+coupled by their mechanism.  A fixed constraint with a bounded force moves the
+hand, standing in for an arm whose kinematics are not simulated: only the
+hand touches the world, so a grasp fails for what the hand does, not for an
+arm's inverse kinematics.  That keeps one grasp to a few hundred physics steps
+of three links.
+
+One grasp (:meth:`GraspSimulator.execute`):
+
+1. ``out_of_reach`` when the grasp point is farther than ``max_reach`` from the
+   robot base (the world origin) or deep below the table top.
+2. The hand, opened to the pose's width plus a margin, is placed at the
+   pre-grasp point ``pregrasp_distance`` back along the approach and swept to
+   the pose in ``approach_step`` steps, kinematically: any penetration of the
+   palm or the fingers into the table or an object on the way, or at the
+   pose, is ``collision_on_approach`` (nothing is pushed aside).
+3. From there on it is dynamics: the fingers close with a bounded force.  If
+   no object touches both fingers, ``closed_on_nothing``.
+4. The hand lifts ``lift_height`` straight up and holds ``hold_time`` of
+   simulated time.  Success (``lifted``) when the grasped object ends at least
+   ``success_height`` above where it started and still touches both fingers;
+   otherwise ``slipped_during_lift``.
+
+Every grasp starts from the same saved state of the world (``saveState`` /
+``restoreState``), so grasps do not disturb one another and the same pose
+gives the same outcome.  Each simulator owns a PyBullet DIRECT client and names
+it on every call; several simulators can live in one process.
+
+The world is either the ground truth of a :class:`~grasp_daemon.types.SceneDescription`
+(the table and the same URDFs at the same poses) or one built from segments:
+each segment's convex hull, extruded down to the table plane, standing on a
+box whose top is that plane.
+
+Conventions are the grasp pose's (``grasp_daemon.types``): gripper z = approach,
+x = closing axis, the position is the centre between the fingertips.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pybullet
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial import ConvexHull, QhullError
+
+from grasp_daemon.geometry import gripper_rotation, quaternion_from_matrix, unit
+from grasp_daemon.sim.scene import PYBULLET_DATA, TABLE_HEIGHT, load_scene_objects, load_table
+from grasp_daemon.types import ExecutionReason, ExecutionResult, GraspPose, SceneDescription, Segment, TablePlane
+
+World = Literal["scene_description", "segments"]
+
+PANDA_HAND_MESH = PYBULLET_DATA / "franka_panda" / "meshes" / "collision" / "hand.obj"
+PANDA_HAND_MASS = 0.81  # kg, panda.urdf
+# The hand mesh's fingers open along its y axis; ours along x (the closing axis): turn it -90° about z.
+_PANDA_MESH_ORIENTATION = (0.0, 0.0, -math.sqrt(0.5), math.sqrt(0.5))
+PANDA_PALM_Z = 0.066  # m, the finger side of hand.obj (its largest z) in the hand frame
+
+_GRAVITY = -9.81
+_PARK_POSITION = (0.0, 0.0, 3.0)  # where the hand waits between grasps, far from everything
+_LEFT, _RIGHT = 0, 1  # finger link indices
+_FINGER_LINKS = (_LEFT, _RIGHT)
+_CHECK_EVERY = 12  # steps between contact checks while closing and lifting
+_FINGER_STOPPED_SPEED = 0.004  # m/s: a finger slower than this has closed on something
+_TABLE_NAME = "table"
+
+
+class _Params(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GripperParams(_Params):
+    """The hand.  Defaults are the Franka Panda hand's: 8 cm stroke, 70 N continuous force."""
+
+    max_opening: float = Field(default=0.08, gt=0, le=0.3, description="largest distance between the finger pads, m")
+    finger_length: float = Field(
+        default=0.046, gt=0.005, le=0.2, description="how far the fingertips reach past the palm, m (Panda: 0.046)"
+    )
+    finger_width: float = Field(default=0.021, gt=0.002, le=0.1, description="finger pad size across the closing axis, m")
+    finger_thickness: float = Field(default=0.012, gt=0.002, le=0.05, description="finger size along the closing axis, m")
+    finger_mass: float = Field(default=0.1, gt=0, description="kg, each")
+    closing_force: float = Field(default=40.0, gt=0, le=500, description="squeeze force, N (Panda: 70 N continuous)")
+    closing_speed: float = Field(default=0.1, gt=0, le=1.0, description="per finger, m/s")
+    friction: float = Field(default=1.0, ge=0, description="finger pads' lateral friction (Bullet multiplies it by the object's)")
+    spinning_friction: float = Field(default=0.1, ge=0, description="finger pads' torsional friction")
+    opening_margin: float = Field(
+        default=0.01, ge=0, description="the hand opens to the pose's width plus this (at most max_opening), m"
+    )
+    arm_force: float = Field(default=200.0, gt=0, description="bound on the force that moves and holds the hand, N")
+
+
+class SimulationParams(_Params):
+    """The motion of one grasp and the physics settings."""
+
+    pregrasp_distance: float = Field(default=0.10, ge=0, description="start this far back along the approach, m")
+    approach_step: float = Field(default=0.005, gt=0, le=0.05, description="collision check spacing on the approach, m")
+    collision_tolerance: float = Field(
+        default=0.001, ge=0, description="penetration the approach check ignores (resting contact, mesh margins), m"
+    )
+    close_timeout: float = Field(default=0.6, gt=0, description="the fingers get this long to close, s")
+    lift_height: float = Field(default=0.15, gt=0, description="m, straight up")
+    lift_speed: float = Field(default=0.3, gt=0, description="m/s")
+    hold_time: float = Field(default=1.0, ge=0, description="held in the air after the lift, s")
+    success_height: float = Field(default=0.10, gt=0, description="the object must end this much higher, m")
+    max_reach: float = Field(default=1.15, gt=0, description="farthest grasp point from the robot base (the origin), m")
+    below_table_limit: float = Field(
+        default=0.05, ge=0, description="grasp points deeper than this under the table top are out of reach, m"
+    )
+    time_step: float = Field(default=1.0 / 240.0, gt=0, le=0.02, description="s")
+    solver_iterations: int = Field(default=50, ge=1, le=1000)
+    settle_time: float = Field(default=0.1, ge=0, description="the world is simulated this long before it is saved, s")
+    segment_density: float = Field(default=250.0, gt=0, description="kg/m³ of objects built from segments")
+    segment_friction: float = Field(default=1.0, ge=0, description="lateral friction of objects built from segments")
+
+
+class GraspSimParams(_Params):
+    gripper: GripperParams = GripperParams()
+    simulation: SimulationParams = SimulationParams()
+
+
+@dataclass(frozen=True)
+class GraspOutcome:
+    """What one simulated grasp did."""
+
+    success: bool
+    reason: ExecutionReason
+    object_name: str | None  # the object grasped (or hit on the approach); None for nothing or the table
+    world: World
+    sim_time_s: float  # simulated seconds of dynamics (the kinematic approach takes none)
+    wall_time_s: float
+    cpu_time_s: float  # time.process_time of this call
+    lift_height: float | None = None  # how far the grasped object rose, m
+    final_opening: float | None = None  # distance between the finger pads at the end, m
+    detail: str = ""
+
+    def execution_result(self, pose: GraspPose, executor: str = "pybullet") -> ExecutionResult:
+        return ExecutionResult(
+            pose=pose,
+            success=self.success,
+            reason=self.reason,
+            object_name=self.object_name,
+            world=self.world,
+            sim_time_s=self.sim_time_s,
+            wall_time_s=self.wall_time_s,
+            executor=executor,
+        )
+
+
+@dataclass(frozen=True)
+class _WorldObject:
+    name: str
+    body_id: int
+    urdf: str | None  # None for objects built from segments
+    position: tuple[float, ...]  # as loaded (URDF frame for described objects)
+    orientation: tuple[float, ...]
+    scale: float
+
+
+class GraspSimulator:
+    """A world to grasp in, with a hand.  Load a world, then ``execute`` poses.
+
+    >>> sim = GraspSimulator()
+    >>> sim.load_scene(description)        # or sim.load_segments(segments, table)
+    >>> outcome = sim.execute(pose)        # always from the world's saved start state
+    >>> sim.remove_object(outcome.object_name)  # after a success, as a robot would
+    >>> sim.close()
+    """
+
+    def __init__(self, params: GraspSimParams | None = None):
+        self.params = params or GraspSimParams()
+        self._client = pybullet.connect(pybullet.DIRECT)
+        self._objects: dict[str, _WorldObject] = {}
+        self._world: World | None = None
+        self._description: SceneDescription | None = None
+        self._table_id = -1
+        self._table_height = TABLE_HEIGHT
+        self._state_id = -1
+        self._hand = -1
+        self._hold = -1
+        self._gear = -1
+
+    # -- construction ------------------------------------------------------------------
+
+    @classmethod
+    def from_scene_description(cls, description: SceneDescription, params: GraspSimParams | None = None) -> "GraspSimulator":
+        simulator = cls(params)
+        try:
+            simulator.load_scene(description)
+        except BaseException:
+            simulator.close()
+            raise
+        return simulator
+
+    @classmethod
+    def from_segments(
+        cls, segments: tuple[Segment, ...] | list[Segment], table: TablePlane, params: GraspSimParams | None = None
+    ) -> "GraspSimulator":
+        simulator = cls(params)
+        try:
+            simulator.load_segments(segments, table)
+        except BaseException:
+            simulator.close()
+            raise
+        return simulator
+
+    def _call(self, function, *args, **kwargs):
+        return function(*args, **kwargs, physicsClientId=self._client)
+
+    def _reset_world(self) -> None:
+        if self._client < 0:
+            raise RuntimeError("the grasp simulator is closed")
+        self._call(pybullet.resetSimulation)
+        sim = self.params.simulation
+        self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
+        self._call(pybullet.setTimeStep, sim.time_step)
+        self._call(
+            pybullet.setPhysicsEngineParameter, numSolverIterations=sim.solver_iterations, deterministicOverlappingPairs=1
+        )
+        self._objects = {}
+        self._description = None
+        self._state_id = -1  # resetSimulation dropped the saved state, the hand and its constraints
+        self._hand = self._hold = self._gear = -1
+
+    def load_scene(self, description: SceneDescription) -> None:
+        """The world of a scene description: its table and objects at their poses (ground truth)."""
+        self._reset_world()
+        self._table_id = load_table(self._client)
+        self._table_height = description.table_height
+        bodies = load_scene_objects(self._client, description)
+        for obj in description.objects:
+            self._objects[obj.name] = _WorldObject(
+                obj.name, bodies[obj.name], obj.urdf, tuple(obj.position), tuple(obj.orientation), obj.scale
+            )
+        self._finish_world("scene_description")
+        self._description = description
+
+    def sync_scene(self, description: SceneDescription, tolerance: float = 0.002) -> Literal["unchanged", "removed", "rebuilt"]:
+        """Bring the world in line with a newer description of the same scene, as cheaply as possible.
+
+        Unchanged objects (same URDF, scale, and pose within ``tolerance`` m, or
+        about ``tolerance`` radians) are kept; objects that are gone are removed;
+        anything else (a new or moved object, another table) rebuilds the world.
+        """
+        if self._world == "scene_description" and self._description is not None:
+            if description == self._description:
+                return "unchanged"
+            wanted = {obj.name: obj for obj in description.objects}
+            same_table = abs(description.table_height - self._table_height) < 1e-9
+            kept = all(name in self._objects and self._unchanged(self._objects[name], obj, tolerance) for name, obj in wanted.items())
+            if same_table and kept:
+                for name in [name for name in self._objects if name not in wanted]:
+                    self._call(pybullet.removeBody, self._objects.pop(name).body_id)
+                self._finish_world("scene_description", settle=False)
+                self._description = description
+                return "removed"
+        self.load_scene(description)
+        return "rebuilt"
+
+    @staticmethod
+    def _unchanged(loaded: _WorldObject, obj, tolerance: float) -> bool:
+        if loaded.urdf != obj.urdf or loaded.scale != obj.scale:
+            return False
+        moved = np.linalg.norm(np.subtract(loaded.position, obj.position))
+        turned = 2 * math.acos(min(1.0, abs(float(np.dot(loaded.orientation, obj.orientation)))))
+        return bool(moved <= tolerance and turned <= tolerance * 10)
+
+    def load_segments(self, segments: tuple[Segment, ...] | list[Segment], table: TablePlane) -> None:
+        """A world built from perception: each segment's convex hull extruded to the table plane, on a table.
+
+        Objects are named ``segment_<id>``.  Segments too small or flat for a hull are left out.
+        """
+        self._reset_world()
+        normal = unit(table.normal)
+        self._table_id = self._make_table_box(normal, table)
+        hull_xy = np.asarray(table.hull, dtype=np.float64)
+        centre_xy = hull_xy.mean(axis=0) if len(hull_xy) else np.zeros(2)
+        self._table_height = float(_plane_height(normal, table.offset, centre_xy))
+        sim = self.params.simulation
+        for segment in segments:
+            body = self._make_segment_body(segment, normal, table.offset, sim)
+            if body is not None:
+                name = f"segment_{segment.segment_id}"
+                position, orientation = self._call(pybullet.getBasePositionAndOrientation, body)
+                self._objects[name] = _WorldObject(name, body, None, tuple(position), tuple(orientation), 1.0)
+        self._finish_world("segments")
+
+    def _make_table_box(self, normal: np.ndarray, table: TablePlane) -> int:
+        thickness = 0.05
+        hull_xy = np.asarray(table.hull, dtype=np.float64)
+        if len(hull_xy) >= 3:
+            low, high = hull_xy.min(axis=0) - 0.1, hull_xy.max(axis=0) + 0.1
+        else:
+            low, high = np.array([-0.5, -1.0]), np.array([1.5, 1.0])
+        centre_xy = (low + high) / 2
+        half = [(high[0] - low[0]) / 2, (high[1] - low[1]) / 2, thickness / 2]
+        top = np.array([centre_xy[0], centre_xy[1], _plane_height(normal, table.offset, centre_xy)])
+        rotation = _rotation_taking_z_to(normal)
+        shape = self._call(pybullet.createCollisionShape, pybullet.GEOM_BOX, halfExtents=half)
+        centre = top - normal * thickness / 2
+        return self._call(
+            pybullet.createMultiBody,
+            baseMass=0.0,
+            baseCollisionShapeIndex=shape,
+            basePosition=centre.tolist(),
+            baseOrientation=quaternion_from_matrix(rotation).tolist(),
+        )
+
+    def _make_segment_body(self, segment: Segment, normal: np.ndarray, offset: float, sim: SimulationParams) -> int | None:
+        points = np.asarray(segment.points, dtype=np.float64)
+        if len(points) < 4:
+            return None
+        heights = points @ normal + offset
+        points = points[heights > 0]
+        if len(points) < 4:
+            return None
+        footprint = points - np.outer(points @ normal + offset, normal)  # dropped onto the plane
+        try:
+            hull = ConvexHull(np.vstack([points, footprint]))
+        except QhullError:
+            return None
+        vertices = hull.points[hull.vertices]
+        centre = vertices.mean(axis=0)
+        shape = self._call(pybullet.createCollisionShape, pybullet.GEOM_MESH, vertices=(vertices - centre).tolist())
+        if shape < 0:
+            return None
+        body = self._call(
+            pybullet.createMultiBody,
+            baseMass=max(hull.volume * sim.segment_density, 1e-3),
+            baseCollisionShapeIndex=shape,
+            basePosition=centre.tolist(),
+        )
+        self._call(pybullet.changeDynamics, body, -1, lateralFriction=sim.segment_friction)
+        return body
+
+    def _finish_world(self, world: World, settle: bool = True) -> None:
+        """Add the hand (first time), let the world settle, and save it as every grasp's start."""
+        self._world = world
+        if self._hand < 0:
+            self._make_hand()
+        if settle:
+            for _ in range(int(round(self.params.simulation.settle_time / self.params.simulation.time_step))):
+                self._call(pybullet.stepSimulation)
+        if self._state_id >= 0:
+            self._call(pybullet.removeState, self._state_id)
+        self._state_id = self._call(pybullet.saveState)
+        self._start_positions = {
+            name: np.asarray(self._call(pybullet.getBasePositionAndOrientation, obj.body_id)[0])
+            for name, obj in self._objects.items()
+        }
+
+    def _make_hand(self) -> None:
+        gripper = self.params.gripper
+        palm = self._call(
+            pybullet.createCollisionShape,
+            pybullet.GEOM_MESH,
+            fileName=str(PANDA_HAND_MESH),
+            collisionFrameOrientation=_PANDA_MESH_ORIENTATION,
+        )
+        half = [gripper.finger_thickness / 2, gripper.finger_width / 2, gripper.finger_length / 2]
+        # Each finger's link frame sits on the palm, on the hand's axis; its pad (inner face) is
+        # at the joint position along the closing axis, so the opening is the sum of the joints.
+        left = self._call(
+            pybullet.createCollisionShape,
+            pybullet.GEOM_BOX,
+            halfExtents=half,
+            collisionFramePosition=[half[0], 0.0, half[2]],
+        )
+        right = self._call(
+            pybullet.createCollisionShape,
+            pybullet.GEOM_BOX,
+            halfExtents=half,
+            collisionFramePosition=[-half[0], 0.0, half[2]],
+        )
+        self._hand = self._call(
+            pybullet.createMultiBody,
+            baseMass=PANDA_HAND_MASS,
+            baseCollisionShapeIndex=palm,
+            basePosition=_PARK_POSITION,
+            linkMasses=[gripper.finger_mass, gripper.finger_mass],
+            linkCollisionShapeIndices=[left, right],
+            linkVisualShapeIndices=[-1, -1],
+            linkPositions=[[0.0, 0.0, PANDA_PALM_Z], [0.0, 0.0, PANDA_PALM_Z]],
+            linkOrientations=[[0, 0, 0, 1], [0, 0, 0, 1]],
+            linkInertialFramePositions=[[0, 0, 0], [0, 0, 0]],
+            linkInertialFrameOrientations=[[0, 0, 0, 1], [0, 0, 0, 1]],
+            linkParentIndices=[0, 0],
+            linkJointTypes=[pybullet.JOINT_PRISMATIC, pybullet.JOINT_PRISMATIC],
+            linkJointAxis=[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]],
+        )
+        for link in (-1, *_FINGER_LINKS):
+            self._call(pybullet.changeDynamics, self._hand, link, linearDamping=0.0, angularDamping=0.0)
+        for link in _FINGER_LINKS:
+            self._call(
+                pybullet.changeDynamics,
+                self._hand,
+                link,
+                lateralFriction=gripper.friction,
+                spinningFriction=gripper.spinning_friction,
+                frictionAnchor=True,
+                jointLowerLimit=0.0,
+                jointUpperLimit=gripper.max_opening / 2,
+            )
+        self._hold = self._call(
+            pybullet.createConstraint,
+            self._hand, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], _PARK_POSITION,
+        )
+        self._call(pybullet.changeConstraint, self._hold, _PARK_POSITION, maxForce=gripper.arm_force)
+        # The Panda's fingers move together (one motor, a rack): a gear keeps them symmetric.
+        self._gear = self._call(
+            pybullet.createConstraint,
+            self._hand, _LEFT, self._hand, _RIGHT, pybullet.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
+        )
+        self._call(pybullet.changeConstraint, self._gear, gearRatio=-1, erp=0.1, maxForce=gripper.closing_force)
+
+    # -- the world as it is ------------------------------------------------------------
+
+    @property
+    def world(self) -> World | None:
+        return self._world
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(self._objects)
+
+    @property
+    def table_height(self) -> float:
+        return self._table_height
+
+    def start_position(self, name: str) -> np.ndarray:
+        """Where an object's centre of mass is in the saved start state."""
+        return self._start_positions[name].copy()
+
+    def remove_object(self, name: str) -> None:
+        """Take an object out of the world (it was picked); the new start state is saved.
+
+        The rest is not simulated again: after a pick the next frame's description
+        (``sync_scene``) says where things settled.
+        """
+        if name not in self._objects:
+            raise KeyError(f"no object {name!r} in the world (objects: {', '.join(self._objects) or 'none'})")
+        self._call(pybullet.restoreState, self._state_id)
+        self._call(pybullet.removeBody, self._objects.pop(name).body_id)
+        if self._description is not None:
+            self._description = self._description.model_copy(
+                update={"objects": [obj for obj in self._description.objects if obj.name != name]}
+            )
+        self._finish_world(self._world or "scene_description", settle=False)
+
+    # -- one grasp ---------------------------------------------------------------------
+
+    def execute(self, pose: GraspPose) -> GraspOutcome:
+        """Simulate one grasp from the saved start state of the world."""
+        if self._state_id < 0:
+            raise RuntimeError("no world loaded: call load_scene or load_segments first")
+        wall_start, cpu_start = time.perf_counter(), time.process_time()
+        run = _GraspRun(self, pose)
+        reason, name, detail = run.run()
+        return GraspOutcome(
+            success=reason == "lifted",
+            reason=reason,
+            object_name=name,
+            world=self._world,
+            sim_time_s=run.steps * self.params.simulation.time_step,
+            wall_time_s=time.perf_counter() - wall_start,
+            cpu_time_s=time.process_time() - cpu_start,
+            lift_height=run.lift_height,
+            final_opening=run.final_opening,
+            detail=detail,
+        )
+
+    # -- lifetime ----------------------------------------------------------------------
+
+    def close(self) -> None:
+        if self._client >= 0:
+            pybullet.disconnect(physicsClientId=self._client)
+            self._client = -1
+
+    def __enter__(self) -> "GraspSimulator":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+
+class _GraspRun:
+    """The steps of one grasp on a simulator; ``run`` returns (reason, object name, detail)."""
+
+    def __init__(self, simulator: GraspSimulator, pose: GraspPose):
+        self.sim = simulator
+        self.call = simulator._call
+        self.pose = pose
+        self.gripper = simulator.params.gripper
+        self.motion = simulator.params.simulation
+        self.steps = 0
+        self.lift_height: float | None = None
+        self.final_opening: float | None = None
+        rotation = gripper_rotation(np.asarray(pose.approach), np.asarray(pose.closing_axis))
+        self.approach = rotation[:, 2]
+        self.orientation = quaternion_from_matrix(rotation).tolist()
+        # The hand frame is the palm's: the grasp point is the palm depth plus the fingers ahead of it.
+        self.tcp_offset = PANDA_PALM_Z + self.gripper.finger_length
+        self.target = np.asarray(pose.position, dtype=np.float64)
+        self.opening = min(pose.width + self.gripper.opening_margin, self.gripper.max_opening)
+
+    def run(self) -> tuple[ExecutionReason, str | None, str]:
+        reach = self._check_reach()
+        if reach:
+            return "out_of_reach", None, reach
+        self.call(pybullet.restoreState, self.sim._state_id)
+        hit = self._approach()
+        if hit is not None:
+            return "collision_on_approach", *hit
+        grasped = self._close()
+        if grasped is None:
+            return "closed_on_nothing", None, f"fingers closed to {self.final_opening * 1000:.1f} mm touching no object with both"
+        return self._lift(grasped)
+
+    # reach -----------------------------------------------------------------------------
+
+    def _check_reach(self) -> str:
+        distance = float(np.linalg.norm(self.target))
+        if distance > self.motion.max_reach:
+            return f"grasp point {distance:.2f} m from the robot base (reach {self.motion.max_reach:.2f} m)"
+        depth = self.sim.table_height - float(self.target[2])
+        if depth > self.motion.below_table_limit:
+            return f"grasp point {depth:.3f} m below the table top"
+        return ""
+
+    # approach --------------------------------------------------------------------------
+
+    def _hand_position(self, tcp: np.ndarray) -> list[float]:
+        return (tcp - self.approach * self.tcp_offset).tolist()
+
+    def _place_hand(self, tcp: np.ndarray) -> None:
+        self.call(pybullet.resetBasePositionAndOrientation, self.sim._hand, self._hand_position(tcp), self.orientation)
+        self.call(pybullet.resetBaseVelocity, self.sim._hand, [0, 0, 0], [0, 0, 0])
+
+    def _approach(self) -> tuple[str | None, str] | None:
+        """Sweep the open hand from the pre-grasp point to the pose; the first thing it penetrates, or None."""
+        for link in _FINGER_LINKS:
+            self.call(pybullet.resetJointState, self.sim._hand, link, self.opening / 2, 0.0)
+        distance = self.motion.pregrasp_distance
+        count = max(1, int(math.ceil(distance / self.motion.approach_step)))
+        for index in range(count + 1):
+            back = distance * (1.0 - index / count)
+            self._place_hand(self.target - self.approach * back)
+            hit = self._penetration()
+            if hit is not None:
+                what, part = hit
+                where = "at the pre-grasp point" if index == 0 else f"{back * 100:.1f} cm before the pose"
+                if back == 0.0:
+                    where = "at the pose"
+                return (None if what == _TABLE_NAME else what), f"{part} hit {what} {where}"
+        return None
+
+    def _penetration(self) -> tuple[str, str] | None:
+        tolerance = self.motion.collision_tolerance
+        bodies = [(_TABLE_NAME, self.sim._table_id)] + [(name, obj.body_id) for name, obj in self.sim._objects.items()]
+        for name, body in bodies:
+            points = self.call(pybullet.getClosestPoints, self.sim._hand, body, 0.0)
+            deepest = min(points, key=lambda point: point[8], default=None)
+            if deepest is not None and deepest[8] < -tolerance:
+                return name, "palm" if deepest[3] < 0 else "finger"
+        return None
+
+    # dynamics --------------------------------------------------------------------------
+
+    def _step(self, count: int = 1) -> None:
+        for _ in range(count):
+            self.call(pybullet.stepSimulation)
+        self.steps += count
+
+    def _hold_at(self, tcp: np.ndarray) -> None:
+        self.call(
+            pybullet.changeConstraint,
+            self.sim._hold,
+            self._hand_position(tcp),
+            jointChildFrameOrientation=self.orientation,
+            maxForce=self.gripper.arm_force,
+        )
+
+    def _opening_now(self) -> float:
+        return sum(self.call(pybullet.getJointState, self.sim._hand, link)[0] for link in _FINGER_LINKS)
+
+    def _touching(self) -> dict[str, set[int]]:
+        """Object name -> the finger links touching it (from the last step's contacts)."""
+        by_body = {obj.body_id: name for name, obj in self.sim._objects.items()}
+        touching: dict[str, set[int]] = {}
+        for point in self.call(pybullet.getContactPoints, self.sim._hand):
+            name = by_body.get(point[2])
+            if name is not None and point[3] in _FINGER_LINKS:
+                touching.setdefault(name, set()).add(point[3])
+        return touching
+
+    def _close(self) -> str | None:
+        """Close with the bounded force until the fingers stop; the object both fingers touch, or None."""
+        self._hold_at(self.target)
+        for link in _FINGER_LINKS:
+            self.call(
+                pybullet.setJointMotorControl2,
+                self.sim._hand,
+                link,
+                pybullet.POSITION_CONTROL,
+                targetPosition=0.0,
+                force=self.gripper.closing_force,
+                maxVelocity=self.gripper.closing_speed,
+            )
+        max_steps = int(math.ceil(self.motion.close_timeout / self.motion.time_step))
+        while self.steps < max_steps:
+            self._step(_CHECK_EVERY)
+            speeds = [abs(self.call(pybullet.getJointState, self.sim._hand, link)[1]) for link in _FINGER_LINKS]
+            if max(speeds) < _FINGER_STOPPED_SPEED or self._opening_now() < 1e-4:
+                break
+        self.final_opening = self._opening_now()
+        both = [name for name, fingers in self._touching().items() if len(fingers) == 2]
+        if not both:
+            return None
+        if len(both) == 1:
+            return both[0]
+        # Two objects between the fingers: the one nearest the grasp point.
+        return min(both, key=lambda name: float(np.linalg.norm(self._position(name) - self.target)))
+
+    def _position(self, name: str) -> np.ndarray:
+        return np.asarray(self.call(pybullet.getBasePositionAndOrientation, self.sim._objects[name].body_id)[0])
+
+    def _lift(self, name: str) -> tuple[ExecutionReason, str | None, str]:
+        start = self.sim.start_position(name)
+        lift_steps = max(1, int(math.ceil(self.motion.lift_height / self.motion.lift_speed / self.motion.time_step)))
+        hold_steps = int(math.ceil(self.motion.hold_time / self.motion.time_step))
+        for index in range(1, lift_steps + 1):
+            self._hold_at(self.target + np.array([0.0, 0.0, self.motion.lift_height * index / lift_steps]))
+            self._step()
+            if index % _CHECK_EVERY == 0 and name not in self._touching():
+                return self._slipped(name, start, "during the lift")
+        done = 0
+        while done < hold_steps:
+            chunk = min(_CHECK_EVERY, hold_steps - done)
+            self._step(chunk)
+            done += chunk
+            if name not in self._touching():
+                return self._slipped(name, start, "while held")
+        self.final_opening = self._opening_now()
+        self.lift_height = float(self._position(name)[2] - start[2])
+        fingers = self._touching().get(name, set())
+        if self.lift_height >= self.motion.success_height and len(fingers) == 2:
+            return "lifted", name, f"lifted {self.lift_height * 100:.1f} cm"
+        if len(fingers) < 2:
+            return "slipped_during_lift", name, f"held by one finger only, {self.lift_height * 100:.1f} cm up"
+        return "slipped_during_lift", name, f"only {self.lift_height * 100:.1f} cm up"
+
+    def _slipped(self, name: str, start: np.ndarray, when: str) -> tuple[ExecutionReason, str, str]:
+        self.final_opening = self._opening_now()
+        self.lift_height = float(self._position(name)[2] - start[2])
+        return "slipped_during_lift", name, f"lost contact {when}, {self.lift_height * 100:.1f} cm up"
+
+
+def _plane_height(normal: np.ndarray, offset: float, xy: np.ndarray) -> float:
+    """z of the plane ``normal · p + offset = 0`` above ``xy``."""
+    if abs(normal[2]) < 1e-6:
+        raise ValueError("the table plane is vertical")
+    return float(-(normal[0] * xy[0] + normal[1] * xy[1] + offset) / normal[2])
+
+
+def _rotation_taking_z_to(normal: np.ndarray) -> np.ndarray:
+    z = unit(normal)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = unit(helper - z * float(helper @ z))
+    return np.column_stack([x, np.cross(z, x), z])
