@@ -130,3 +130,20 @@ def test_status_is_published_every_second(start_daemon):
     second = running.status.next(timeout=5)
     assert 0.5 < second["uptime_s"] - first["uptime_s"] < 2.0
     assert first["detector"] == "pca"
+
+
+def test_minimal_publisher_from_protocol_doc_is_answered(start_daemon, tmp_path):
+    import re
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    doc = (REPO / "docs" / "protocol.md").read_text()
+    code = re.search(r"### Minimal publisher.*?```python\n(.*?)```", doc, re.S).group(1)
+    running = start_daemon()
+    script = tmp_path / "publisher.py"
+    script.write_text(code.replace("tcp/127.0.0.1:7447", running.endpoint))
+    subprocess.run([sys.executable, str(script)], check=True, timeout=60)
+    message = running.grasps.next(where=lambda m: m["frame_id"] == 0)
+    assert message["poses"] == []  # a flat, empty view: answered, nothing to grasp
