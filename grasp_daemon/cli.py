@@ -122,6 +122,7 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, seed
         background_frames=background_frames,
         depth_encoding=depth_encoding,
         clear_key=config.keys.executions if clear else None,
+        grasps_key=config.keys.grasps,
         progress=sys.stderr.isatty(),
     )
     click.echo(summary, err=True)
@@ -168,18 +169,52 @@ def replay(config_path, connect, listen, path, rate, loops) -> None:
 
 @main.command()
 @click.option("--config", "config_path", default=DEFAULT_CONFIG, show_default=True, type=click.Path(exists=True, dir_okay=False))
-@click.option("--frames", default=12, show_default=True, type=click.IntRange(1), help="object frames to publish")
-@click.option("--num-objects", default=3, show_default=True, type=click.IntRange(1, 10))
+@click.option("--frames", default=20, show_default=True, type=click.IntRange(1), help="most object frames to publish")
+@click.option("--num-objects", default=5, show_default=True, type=click.IntRange(1, 10))
+@click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC")
 @click.option("--seed", default=0, show_default=True, type=int)
-def demo(config_path, frames, num_objects, seed) -> None:
-    """Run the daemon on the simulated camera and print every published grasp pose."""
+@click.option("--executor", default="pybullet", show_default=True, help="executor plugin (publish: only print poses)")
+def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
+    """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
     from grasp_daemon.demo import run_demo
 
     try:
-        ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, seed=seed)
+        ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
+                      seed=seed, executor=executor)
     except ConfigError as exc:
         raise click.ClickException(str(exc)) from None
     sys.exit(0 if ok else 1)
+
+
+@main.command()
+@click.option("--detector", required=True, help="detector plugin to benchmark")
+@click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False),
+              help=f"daemon config for the other stages and params (default: {DEFAULT_CONFIG} if present)")
+@click.option("--objects", "object_spec", required=True, help="object SPEC: random:0-399, random:400-999, or URDF names")
+@click.option("--scenes", default=20, show_default=True, type=click.IntRange(1))
+@click.option("--objects-per-scene", default=3, show_default=True, type=click.IntRange(1, 20))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--max-attempts", default=3, show_default=True, type=click.IntRange(1), help="attempts per object")
+@click.option("--width", default=320, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--height", default=240, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report here")
+def benchmark(detector, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height, json_out) -> None:
+    """Clear simulated tables with the real pipeline and the PyBullet gripper; report success and latency."""
+    from grasp_daemon.benchmark import Benchmark, format_table, write_report
+
+    if config_path is None and Path(DEFAULT_CONFIG).exists():
+        config_path = DEFAULT_CONFIG
+    config = _config_or_exit(config_path).model_copy(update={"detector": detector, "executor": "pybullet"})
+    try:
+        runner = Benchmark(config, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height,
+                           source=config_path or "<defaults>")
+    except (ConfigError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    report = runner.run(progress=True)
+    click.echo(format_table(report))
+    if json_out is not None:
+        write_report(report, json_out)
+        click.echo(f"wrote {json_out}", err=True)
 
 
 @main.command()

@@ -45,11 +45,16 @@ def format_pose_line(message: GraspMessage) -> list[str]:
     return lines
 
 
-def run_demo(config_path: Path, frames: int, num_objects: int, seed: int, clear: bool = False) -> bool:
-    """Returns True when frames were processed and poses published."""
+def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str, seed: int, executor: str) -> bool:
+    """Returns True when frames were processed and poses published.  With an executor that
+    moves things (``pybullet``) the camera clears the table: lifted objects leave the scene."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     config = load_config(config_path)
-    config = config.model_copy(update={"zenoh": ZenohSettings(mode="peer", listen=[endpoint], multicast_scouting=False)})
+    config = config.model_copy(update={
+        "zenoh": ZenohSettings(mode="peer", listen=[endpoint], multicast_scouting=False),
+        "executor": executor,
+    })
+    clear = executor != "publish"
     manager = make_plugin_manager()
     daemon = Daemon(resolve(config, registered_stages(manager), str(config_path)), config_path, manager)
     daemon_thread = threading.Thread(target=daemon.run, kwargs={"install_signal_handlers": False}, name="daemon")
@@ -74,7 +79,11 @@ def run_demo(config_path: Path, frames: int, num_objects: int, seed: int, clear:
         with lock:
             printed["attempts"] += 1
             printed["lifted"] += result.success
-            click.echo(f"  executed on {result.object_name or '?'}: {'LIFTED' if result.success else 'failed'} ({result.reason})")
+            click.echo(
+                f"  attempt {printed['attempts']}: frame {result.pose.frame_id} segment {result.pose.segment_id} -> "
+                f"{result.object_name or 'nothing'}: {'LIFTED' if result.success else 'failed'} ({result.reason}, "
+                f"{result.wall_time_s * 1000:.0f} ms)"
+            )
 
     session = open_session(ZenohSettings(mode="peer", connect=[endpoint]))
     subscribers = [
@@ -83,9 +92,9 @@ def run_demo(config_path: Path, frames: int, num_objects: int, seed: int, clear:
     ]
     camera = [
         sys.executable, "-m", "grasp_daemon.cli", "--log-level", "warning", "sim-camera",
-        "--connect", endpoint, "--key", config.keys.frames, "--frames", str(frames),
-        "--num-objects", str(num_objects), "--seed", str(seed), "--width", "320", "--height", "240",
-        "--rate", "2",
+        "--config", str(config_path), "--connect", endpoint, "--frames", str(frames),
+        "--num-objects", str(num_objects), "--objects", object_spec, "--seed", str(seed),
+        "--width", "320", "--height", "240", "--rate", "2",
     ]
     if clear:
         camera.append("--clear")
@@ -106,8 +115,8 @@ def run_demo(config_path: Path, frames: int, num_objects: int, seed: int, clear:
         f"{status.frames_dropped} dropped, {status.errors} errors; {printed['poses']} poses in "
         f"{printed['messages']} messages from detector {status.detector}"
     )
-    if printed["attempts"]:
-        summary += f"; {printed['lifted']}/{printed['attempts']} grasps lifted their object"
+    if clear:
+        summary += f"; {printed['lifted']} of {num_objects} objects cleared in {printed['attempts']} attempts"
     if total:
         summary += f"; pipeline p50 {total.p50_ms:.0f} ms"
     click.echo(summary + f"; {time.monotonic() - started:.1f} s")

@@ -24,7 +24,7 @@ from grasp_daemon.config import ZenohSettings
 from grasp_daemon.protocol import FRAME_ENCODING, encode_frame
 from grasp_daemon.sim.scene import Rendering, SceneSpec, TabletopScene
 from grasp_daemon.transport import close_after_sending, open_session, wait_for_subscriber
-from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, SceneDescription
+from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, GraspMessage, SceneDescription
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +57,7 @@ def depth_for_wire(depth: np.ndarray, encoding: DepthEncoding) -> np.ndarray:
     return depth.astype(DEPTH_DTYPES["32FC1"])
 
 
-def _frame_payload(
+def frame_payload(
     rendering: Rendering,
     frame_id: int,
     stamp_ns: int,
@@ -77,19 +77,50 @@ def _frame_payload(
     return encode_frame(header, rendering.color, depth_for_wire(rendering.depth, depth_encoding))
 
 
-def _lifted_object_listener(removals: queue.SimpleQueue):
-    """A Zenoh callback queueing the name of every object an execution lifted."""
+class _ClearingListener:
+    """Follows the daemon's answers while clearing: which frames got poses, what was lifted.
 
-    def on_execution(sample: zenoh.Sample) -> None:
+    The camera waits for the answer to each frame before rendering the next, so the
+    executor never acts on a frame showing an object it already lifted.
+    """
+
+    def __init__(self) -> None:
+        self.removals: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self._answered = threading.Condition()
+        self._poses: dict[int, int] = {}  # frame id -> poses published
+        self._executed: set[int] = set()  # frame ids with an execution result
+
+    def on_grasps(self, sample: zenoh.Sample) -> None:
+        try:
+            message = GraspMessage.model_validate_json(sample.payload.to_bytes())
+        except ValidationError as exc:
+            log.warning("ignoring malformed grasp message on %s: %s", sample.key_expr, exc)
+            return
+        with self._answered:
+            self._poses[message.frame_id] = len(message.poses)
+            self._answered.notify_all()
+
+    def on_execution(self, sample: zenoh.Sample) -> None:
         try:
             result = ExecutionResult.model_validate_json(sample.payload.to_bytes())
         except ValidationError as exc:
             log.warning("ignoring malformed execution result on %s: %s", sample.key_expr, exc)
             return
         if result.success and result.object_name:
-            removals.put(result.object_name)
+            self.removals.put(result.object_name)
+        with self._answered:
+            self._executed.add(result.pose.frame_id)
+            self._answered.notify_all()
 
-    return on_execution
+    def wait_for_answer(self, frame_id: int, timeout_s: float) -> None:
+        """Until the frame's poses are published and, if there were any, executed (or timeout)."""
+        def answered() -> bool:
+            poses = self._poses.get(frame_id)
+            return poses == 0 or (poses is not None and frame_id in self._executed)
+
+        with self._answered:
+            if not self._answered.wait_for(answered, timeout_s):
+                log.warning("no complete answer to frame %d within %.0f s; going on", frame_id, timeout_s)
 
 
 def run_sim_camera(
@@ -101,6 +132,8 @@ def run_sim_camera(
     background_frames: int = 2,
     depth_encoding: DepthEncoding = "16UC1",
     clear_key: str | None = None,
+    grasps_key: str = "grasp_daemon/grasps",
+    answer_timeout_s: float = 15.0,
     progress: bool = False,
     stop_event: threading.Event | None = None,
     wait_for_subscriber_s: float = 5.0,
@@ -110,11 +143,15 @@ def run_sim_camera(
 
     Publishing starts once a subscriber matches ``key`` or after ``wait_for_subscriber_s``, so
     a daemon started just before does not miss the background frames.
+
+    With ``clear_key`` (the executions key) the camera clears the table: it waits for the
+    daemon's answer to each frame (on ``grasps_key``, then ``clear_key``), removes what was
+    lifted, and stops once the table is empty.
     """
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")
     stop_event = stop_event or threading.Event()
-    removals: queue.SimpleQueue[str] = queue.SimpleQueue()
+    clearing = _ClearingListener() if clear_key is not None else None
     removed: list[str] = []
     published = 0
     period_s = 1.0 / rate_hz
@@ -126,13 +163,14 @@ def run_sim_camera(
         started = time.monotonic()
         try:
             publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
-            if clear_key is not None:
-                session.declare_subscriber(clear_key, _lifted_object_listener(removals))
+            if clearing is not None:
+                session.declare_subscriber(grasps_key, clearing.on_grasps)
+                session.declare_subscriber(clear_key, clearing.on_execution)
             wait_for_subscriber(publisher, wait_for_subscriber_s, stop_event)
             started = next_frame_at = time.monotonic()
             while (total is None or published < total) and not stop_event.is_set():
-                while not removals.empty():
-                    name = removals.get()
+                while clearing is not None and not clearing.removals.empty():
+                    name = clearing.removals.get()
                     try:
                         scene.remove_object(name)
                     except KeyError as exc:
@@ -141,14 +179,19 @@ def run_sim_camera(
                     removed.append(name)
                     log.info("sim-camera: %s was lifted, removed it", name)
                 background = published < background_frames
+                if clearing is not None and not background and not scene.object_names:
+                    log.info("sim-camera: the table is clear")
+                    break
                 stamp_ns = time.time_ns()
                 if background:
-                    payload = _frame_payload(scene.render_background(), published, stamp_ns, depth_encoding, True, None)
+                    payload = frame_payload(scene.render_background(), published, stamp_ns, depth_encoding, True, None)
                 else:
-                    payload = _frame_payload(scene.render(), published, stamp_ns, depth_encoding, False, scene.scene_description())
+                    payload = frame_payload(scene.render(), published, stamp_ns, depth_encoding, False, scene.scene_description())
                 publisher.put(payload)
                 published += 1
                 bar.update()
+                if clearing is not None and not background:
+                    clearing.wait_for_answer(published - 1, answer_timeout_s)
                 # Keep the rate without bursting to catch up after a slow frame.
                 next_frame_at = max(next_frame_at + period_s, time.monotonic())
                 stop_event.wait(next_frame_at - time.monotonic())

@@ -71,6 +71,7 @@ _FINGER_LINKS = (_LEFT, _RIGHT)
 _CHECK_EVERY = 12  # steps between contact checks while closing and lifting
 _FINGER_STOPPED_SPEED = 0.004  # m/s: a finger slower than this has closed on something
 _TABLE_NAME = "table"
+_DYNAMIC_FILTER = (1, -1)  # Bullet's collision filter group and mask of dynamic bodies (DefaultFilter, AllFilter)
 
 
 class _Params(BaseModel):
@@ -438,6 +439,23 @@ class GraspSimulator:
         """Where an object's centre of mass is in the saved start state."""
         return self._start_positions[name].copy()
 
+    def _restore(self) -> None:
+        """Back to the saved start state, with no contact history.
+
+        ``restoreState`` alone is not enough for a repeatable grasp: it restores
+        poses, velocities and joint states, but PyBullet's persistent contact
+        manifolds (and their cached points and impulses) of compound mesh objects
+        carry over from the previous grasp, so the same pose could end differently
+        after a different grasp.  Setting a body's collision filter re-inserts it
+        into the broadphase, which drops its manifolds: every grasp then starts
+        with fresh contacts, the same way.
+        """
+        self._call(pybullet.restoreState, self._state_id)
+        for obj in self._objects.values():
+            self._call(pybullet.setCollisionFilterGroupMask, obj.body_id, -1, *_DYNAMIC_FILTER)
+        for link in (-1, *_FINGER_LINKS):
+            self._call(pybullet.setCollisionFilterGroupMask, self._hand, link, *_DYNAMIC_FILTER)
+
     def remove_object(self, name: str) -> None:
         """Take an object out of the world (it was picked); the new start state is saved.
 
@@ -514,7 +532,7 @@ class _GraspRun:
         reach = self._check_reach()
         if reach:
             return "out_of_reach", None, reach
-        self.call(pybullet.restoreState, self.sim._state_id)
+        self.sim._restore()
         hit = self._approach()
         if hit is not None:
             return "collision_on_approach", *hit
