@@ -217,6 +217,40 @@ def benchmark(detector, config_path, object_spec, scenes, objects_per_scene, see
         click.echo(f"wrote {json_out}", err=True)
 
 
+@main.group()
+def dataset() -> None:
+    """Labelled grasp data from simulated tabletops (docs/dataset.md)."""
+
+
+@dataset.command("generate")
+@click.option("--objects", "object_spec", required=True, help="object SPEC: random:0-399 (tuning objects only), or URDF names")
+@click.option("--scenes", required=True, type=click.IntRange(1, 10000), help="scenes = images, numbered 0..N-1")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="dataset directory")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="worker processes, whole scenes each")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0))
+@click.option("--objects-per-scene", default=1, show_default=True, type=click.IntRange(1, 20))
+@click.option("--grasps-per-object", default=100, show_default=True, type=click.IntRange(1, 100000))
+@click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--overwrite", is_flag=True, help="replace a dataset previously generated in OUT")
+def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene, grasps_per_object, width, height,
+                     overwrite) -> None:
+    """Sample grasps on simulated scenes, execute each in PyBullet, write Cornell-format and 6-DoF labels."""
+    from pydantic import ValidationError
+
+    from grasp_daemon.dataset import DatasetSpec, generate
+
+    try:
+        spec = DatasetSpec(objects=object_spec, scenes=scenes, seed=seed, objects_per_scene=objects_per_scene,
+                           grasps_per_object=grasps_per_object, width=width, height=height)
+        report = generate(spec, out, workers=workers, progress=True, overwrite=overwrite)
+    except ValidationError as exc:
+        raise click.ClickException("; ".join(error["msg"] for error in exc.errors())) from None
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(report.format())
+
+
 @main.command()
 @click.option("--out", default="docs", show_default=True, type=click.Path(file_okay=False, path_type=Path))
 def schema(out: Path) -> None:

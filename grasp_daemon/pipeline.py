@@ -86,7 +86,12 @@ class Pipeline:
         latency: dict[str, float] = {}
         with _Timed("executor", perceived.frame, latency):
             executions = self.executor.execute(
-                ExecutionInput(perceived.frame, perceived.segmentation.segments, tuple(perceived.message.poses))
+                ExecutionInput(
+                    perceived.frame,
+                    perceived.segmentation.segments,
+                    tuple(perceived.message.poses),
+                    perceived.segmentation.table,
+                )
             )
         return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
 

@@ -24,6 +24,7 @@ from grasp_daemon.types import (
     GraspPose,
     Segment,
     Segmentation,
+    TablePlane,
 )
 
 StageKind = Literal["background", "segmentation", "detector", "executor"]
@@ -64,6 +65,7 @@ class ExecutionInput:
     frame: Frame
     segments: tuple[Segment, ...]
     poses: tuple[GraspPose, ...]  # filtered, best first
+    table: TablePlane | None  # from the segmentation, None when no table was found
 
 
 class Executor(abc.ABC):

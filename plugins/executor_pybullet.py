@@ -2,8 +2,7 @@
 
 The world is the frame's scene description when it has one (sim-camera
 frames: ground truth), otherwise one built from the segments: convex hulls
-extruded down to the table, which is fitted to the frame's points outside the
-segments.  A described world is kept while the description stays the same and
+extruded down to the segmentation's table plane.  A described world is kept while the description stays the same and
 updated when objects leave it (a lifted object); a segments world is built per
 frame.  Each frame executes the best pose, or up to ``max_attempts_per_frame``
 poses in order, stopping at the first success; every attempt starts from the
@@ -15,19 +14,14 @@ from __future__ import annotations
 import logging
 from typing import Literal
 
-import numpy as np
 from pydantic import Field
 
-from grasp_daemon.geometry import backproject, transform_points
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.sim.gripper import GraspSimParams, GraspSimulator, GripperParams, SimulationParams
 from grasp_daemon.stages import ExecutionInput, Executor, StageParams, StageSpec
-from grasp_daemon.types import ExecutionResult, Frame, Segment, TablePlane
+from grasp_daemon.types import ExecutionResult
 
 log = logging.getLogger(__name__)
-
-_TABLE_BIN = 0.005  # m: histogram bin of the table height fit
-_TABLE_BAND = 0.01  # m: points this close to the fitted height refine it
 
 
 class PybulletParams(StageParams):
@@ -80,48 +74,16 @@ class PybulletExecutor(Executor):
                 raise ValueError("world is 'scene_description' but the frame carries no scene description")
             self.simulator.sync_scene(description)
             return True
-        table = getattr(inputs, "table", None) or fit_table_plane(inputs.frame, inputs.segments)
-        if table is None:
-            log.warning("frame %d: no table found, nothing executed", inputs.frame.frame_id)
+        if inputs.table is None:
+            log.warning("frame %d: the segmentation found no table, nothing executed", inputs.frame.frame_id)
             return False
-        self.simulator.load_segments(inputs.segments, table)
+        self.simulator.load_segments(inputs.segments, inputs.table)
         return True
 
     def close(self) -> None:
         if self._simulator is not None:
             self._simulator.close()
             self._simulator = None
-
-
-def fit_table_plane(frame: Frame, segments: tuple[Segment, ...]) -> TablePlane | None:
-    """A horizontal table under the segments, from the frame's points outside them.
-
-    The executor's input has no table plane, so it is fitted again: the most
-    common height (5 mm bins) among the points no lower than 0.3 m under the
-    segments' lowest point and not above it, refined by the median of the points
-    within 1 cm.  Its hull spans those points' xy extent.
-    """
-    if not segments:
-        return None
-    mask = np.zeros(frame.depth.shape, dtype=bool)
-    for segment in segments:
-        mask |= segment.mask
-    points, _ = backproject(frame.depth, frame.header.intrinsics, ~mask)
-    if len(points) == 0:
-        return None
-    points = transform_points(frame.camera_to_base, points)
-    lowest = min(float(segment.points[:, 2].min()) for segment in segments)
-    below = points[(points[:, 2] <= lowest) & (points[:, 2] >= lowest - 0.3)]
-    if len(below) < 10:
-        return None
-    edges = np.arange(lowest - 0.3, lowest + _TABLE_BIN, _TABLE_BIN)
-    counts, edges = np.histogram(below[:, 2], bins=edges)
-    guess = edges[int(np.argmax(counts))] + _TABLE_BIN / 2
-    band = below[np.abs(below[:, 2] - guess) < _TABLE_BAND]
-    height = float(np.median(band[:, 2]))
-    low, high = band[:, :2].min(axis=0), band[:, :2].max(axis=0)
-    hull = np.array([[low[0], low[1]], [high[0], low[1]], [high[0], high[1]], [low[0], high[1]]])
-    return TablePlane(normal=np.array([0.0, 0.0, 1.0]), offset=-height, hull=hull)
 
 
 @hookimpl

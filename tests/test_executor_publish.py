@@ -19,5 +19,5 @@ def test_publish_executes_nothing():
     spec = registered_stages(make_plugin_manager())[("executor", "publish")].spec
     executor = spec.factory(spec.params())
 
-    assert executor.execute(ExecutionInput(frame=render([SMALL_BOX]), segments=(), poses=())) == []
+    assert executor.execute(ExecutionInput(frame=render([SMALL_BOX]), segments=(), poses=(), table=None)) == []
     executor.close()

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import queue
-import socket
 import threading
 
 import numpy as np
 import pybullet
 import pytest
 
+from conftest import free_port
 from grasp_daemon.config import ZenohSettings
 from grasp_daemon.geometry import backproject, project, transform_points
 from grasp_daemon.protocol import FRAME_ENCODING, decode_frame
@@ -24,7 +24,7 @@ from grasp_daemon.sim.scene import (
     pick_objects,
 )
 from grasp_daemon.transport import open_session
-from grasp_daemon.types import ExecutionResult, GraspPose
+from grasp_daemon.types import ExecutionResult, GraspMessage, GraspPose
 
 SMALL_CAMERA = CameraSpec(width=320, height=240)
 TABLE_TOLERANCE = 0.003  # m
@@ -162,20 +162,21 @@ def test_background_shows_the_empty_table(scene):
     assert np.array_equal(background.camera_to_base, scene.render().camera_to_base)
 
 
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def lifted(object_name: str) -> bytes:
-    pose = GraspPose.from_axes(
+def top_down_pose(frame_id: int) -> GraspPose:
+    return GraspPose.from_axes(
         np.array([0.5, 0.0, 0.7]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]),
-        width=0.04, score=1.0, detector="test", frame_id=0, stamp_ns=0, segment_id=0,
+        width=0.04, score=1.0, detector="test", frame_id=frame_id, stamp_ns=0, segment_id=0,
     )
+
+
+def grasps_answer(frame_id: int, poses: list[GraspPose]) -> bytes:
+    return GraspMessage(frame_id=frame_id, stamp_ns=0, detector="test", poses=poses, latency_ms={}).model_dump_json().encode()
+
+
+def lifted(object_name: str, frame_id: int) -> bytes:
     return ExecutionResult(
-        pose=pose, success=True, reason="lifted", object_name=object_name, world="scene_description",
-        sim_time_s=1.0, wall_time_s=0.1, executor="test",
+        pose=top_down_pose(frame_id), success=True, reason="lifted", object_name=object_name,
+        world="scene_description", sim_time_s=1.0, wall_time_s=0.1, executor="test",
     ).model_dump_json().encode()
 
 
@@ -198,6 +199,7 @@ def test_sim_camera_publishes_decodable_frames_and_clears_lifted_objects():
                     background_frames=2,
                     depth_encoding="32FC1",
                     clear_key="test/executions",
+                    grasps_key="test/grasps",
                     stop_event=stop,
                     wait_for_subscriber_s=10.0,
                 )
@@ -209,11 +211,18 @@ def test_sim_camera_publishes_decodable_frames_and_clears_lifted_objects():
             while not frames or frames[-1].header.scene is None or len(frames[-1].header.scene.objects) == 2:
                 sample = received.get(timeout=10)
                 assert str(sample.encoding) == FRAME_ENCODING
-                frames.append(decode_frame(sample.payload.to_bytes()))
+                frame = decode_frame(sample.payload.to_bytes())
+                frames.append(frame)
+                if frame.header.background:
+                    continue
+                # Play the daemon: the camera waits for each frame's answer while clearing.
                 if len(frames) == 3:
-                    target = frames[-1].header.scene.objects[0].name
+                    target = frame.header.scene.objects[0].name
+                    subscriber_side.put("test/grasps", grasps_answer(frame.frame_id, [top_down_pose(frame.frame_id)]))
                     subscriber_side.put("test/executions", b"{not json")
-                    subscriber_side.put("test/executions", lifted(target))
+                    subscriber_side.put("test/executions", lifted(target, frame.frame_id))
+                else:
+                    subscriber_side.put("test/grasps", grasps_answer(frame.frame_id, []))
         finally:
             stop.set()
             camera.join(timeout=10)

@@ -1,40 +1,50 @@
 """A simulated parallel-jaw gripper: does a grasp pose lift the object?
 
-The hand is a free-floating Franka Panda hand: the palm is the Panda hand's
+The hand is a free-floating Franka Panda hand.  The palm is the Panda hand's
 collision mesh from pybullet_data (``franka_panda/meshes/collision/hand.obj``,
-its convex hull), the fingers are boxes with the Panda finger pads' size on
+used as its convex hull), so the palm hits neighbours and the table where the
+real one would; the fingers are boxes the size of the Panda's finger pads on
 two prismatic joints, coupled by a gear constraint as the Panda's fingers are
-coupled by their mechanism.  A fixed constraint with a bounded force moves the
-hand, standing in for an arm whose kinematics are not simulated: only the
-hand touches the world, so a grasp fails for what the hand does, not for an
-arm's inverse kinematics.  That keeps one grasp to a few hundred physics steps
-of three links.
+coupled by their mechanism, and closed by position motors whose force is
+bounded (the squeeze force).  A fixed constraint with a bounded force
+(``arm_force``) moves the hand, standing in for an arm whose kinematics are not
+simulated: only the hand touches the world, so a grasp fails for what the hand
+does, not for an arm's inverse kinematics, and one grasp is a few hundred steps
+of a three-link body.
 
 One grasp (:meth:`GraspSimulator.execute`):
 
 1. ``out_of_reach`` when the grasp point is farther than ``max_reach`` from the
-   robot base (the world origin) or deep below the table top.
-2. The hand, opened to the pose's width plus a margin, is placed at the
-   pre-grasp point ``pregrasp_distance`` back along the approach and swept to
-   the pose in ``approach_step`` steps, kinematically: any penetration of the
-   palm or the fingers into the table or an object on the way, or at the
-   pose, is ``collision_on_approach`` (nothing is pushed aside).
-3. From there on it is dynamics: the fingers close with a bounded force.  If
-   no object touches both fingers, ``closed_on_nothing``.
+   robot base (the world origin) or deeper than ``below_table_limit`` under
+   the table top.
+2. The hand, opened to the pose's width (plus ``opening_margin``, at most
+   ``max_opening``), is placed at the pre-grasp point ``pregrasp_distance``
+   back along the approach and swept to the pose in ``approach_step`` steps,
+   kinematically: any penetration of the palm or a finger into the table or an
+   object on the way, or at the pose, is ``collision_on_approach`` (nothing is
+   pushed aside; the sweep takes no simulated time).
+3. From there on it is dynamics: the fingers close with the bounded force until
+   they stall.  If no object then touches both fingers, ``closed_on_nothing``.
 4. The hand lifts ``lift_height`` straight up and holds ``hold_time`` of
    simulated time.  Success (``lifted``) when the grasped object ends at least
    ``success_height`` above where it started and still touches both fingers;
-   otherwise ``slipped_during_lift``.
+   otherwise ``slipped_during_lift`` (also as soon as no finger touches it).
 
 Every grasp starts from the same saved state of the world (``saveState`` /
-``restoreState``), so grasps do not disturb one another and the same pose
-gives the same outcome.  Each simulator owns a PyBullet DIRECT client and names
-it on every call; several simulators can live in one process.
+``restoreState``, plus dropping PyBullet's contact caches: see ``_restore``),
+so grasps do not disturb one another and the same pose gives the same outcome
+whatever was executed before.  Each simulator owns a PyBullet DIRECT client and
+names it on every call; several simulators can live in one process.
 
 The world is either the ground truth of a :class:`~grasp_daemon.types.SceneDescription`
-(the table and the same URDFs at the same poses) or one built from segments:
-each segment's convex hull, extruded down to the table plane, standing on a
-box whose top is that plane.
+(the table and the same URDFs at the same poses, loaded by the helpers of
+``grasp_daemon.sim.scene``) or one built from segments: each segment's convex
+hull, extruded down to the table plane, standing on a box whose top is that plane.
+
+Physics settings: 240 Hz with up to 400 solver iterations (Bullet stops early
+once the residual is below 1e-5).  Outcomes on random_urdfs 000-399 agree with
+960 Hz on ~96 % of sampled grasps; fewer iterations let the finger gear slip, so
+that a finger blocked by the object no longer stops the other one.
 
 Conventions are the grasp pose's (``grasp_daemon.types``): gripper z = approach,
 x = closing axis, the position is the centre between the fingertips.
@@ -54,7 +64,15 @@ from scipy.spatial import ConvexHull, QhullError
 
 from grasp_daemon.geometry import gripper_rotation, quaternion_from_matrix, unit
 from grasp_daemon.sim.scene import PYBULLET_DATA, TABLE_HEIGHT, load_scene_objects, load_table
-from grasp_daemon.types import ExecutionReason, ExecutionResult, GraspPose, SceneDescription, Segment, TablePlane
+from grasp_daemon.types import (
+    ExecutionReason,
+    ExecutionResult,
+    GraspPose,
+    SceneDescription,
+    SceneObject,
+    Segment,
+    TablePlane,
+)
 
 World = Literal["scene_description", "segments"]
 
@@ -68,8 +86,11 @@ _GRAVITY = -9.81
 _PARK_POSITION = (0.0, 0.0, 3.0)  # where the hand waits between grasps, far from everything
 _LEFT, _RIGHT = 0, 1  # finger link indices
 _FINGER_LINKS = (_LEFT, _RIGHT)
-_CHECK_EVERY = 12  # steps between contact checks while closing and lifting
-_FINGER_STOPPED_SPEED = 0.004  # m/s: a finger slower than this has closed on something
+_CHECK_INTERVAL = 0.025  # s of simulated time between checks of the fingers while closing and lifting
+_STALLED_OPENING_CHANGE = 2e-4  # m per check: the fingers have stopped
+_SHUT = 1e-4  # m: an opening this small is fully closed
+_GEAR_ERP = 0.5
+_GEAR_FORCE_FACTOR = 20.0
 _TABLE_NAME = "table"
 _DYNAMIC_FILTER = (1, -1)  # Bullet's collision filter group and mask of dynamic bodies (DefaultFilter, AllFilter)
 
@@ -86,16 +107,20 @@ class GripperParams(_Params):
         default=0.046, gt=0.005, le=0.2, description="how far the fingertips reach past the palm, m (Panda: 0.046)"
     )
     finger_width: float = Field(default=0.021, gt=0.002, le=0.1, description="finger pad size across the closing axis, m")
-    finger_thickness: float = Field(default=0.012, gt=0.002, le=0.05, description="finger size along the closing axis, m")
+    finger_thickness: float = Field(default=0.014, gt=0.002, le=0.05, description="finger size along the closing axis, m")
     finger_mass: float = Field(default=0.1, gt=0, description="kg, each")
     closing_force: float = Field(default=40.0, gt=0, le=500, description="squeeze force, N (Panda: 70 N continuous)")
     closing_speed: float = Field(default=0.1, gt=0, le=1.0, description="per finger, m/s")
-    friction: float = Field(default=1.0, ge=0, description="finger pads' lateral friction (Bullet multiplies it by the object's)")
+    friction: float = Field(
+        default=1.0, ge=0, description="finger pads' lateral friction (Bullet multiplies it by the object's)"
+    )
     spinning_friction: float = Field(default=0.1, ge=0, description="finger pads' torsional friction")
     opening_margin: float = Field(
-        default=0.01, ge=0, description="the hand opens to the pose's width plus this (at most max_opening), m"
+        default=0.0, ge=0, description="the hand opens to the pose's width plus this (at most max_opening), m"
     )
-    arm_force: float = Field(default=200.0, gt=0, description="bound on the force that moves and holds the hand, N")
+    arm_force: float = Field(
+        default=50.0, gt=0, description="bound on the force that moves and holds the hand (it weighs ~1 kg), N"
+    )
 
 
 class SimulationParams(_Params):
@@ -104,7 +129,7 @@ class SimulationParams(_Params):
     pregrasp_distance: float = Field(default=0.10, ge=0, description="start this far back along the approach, m")
     approach_step: float = Field(default=0.005, gt=0, le=0.05, description="collision check spacing on the approach, m")
     collision_tolerance: float = Field(
-        default=0.001, ge=0, description="penetration the approach check ignores (resting contact, mesh margins), m"
+        default=0.0002, ge=0, description="penetration the approach check ignores (numerical noise), m"
     )
     close_timeout: float = Field(default=0.6, gt=0, description="the fingers get this long to close, s")
     lift_height: float = Field(default=0.15, gt=0, description="m, straight up")
@@ -116,7 +141,10 @@ class SimulationParams(_Params):
         default=0.05, ge=0, description="grasp points deeper than this under the table top are out of reach, m"
     )
     time_step: float = Field(default=1.0 / 240.0, gt=0, le=0.02, description="s")
-    solver_iterations: int = Field(default=50, ge=1, le=1000)
+    solver_iterations: int = Field(
+        default=400, ge=1, le=2000, description="Bullet stops early once converged; fewer let the finger gear slip"
+    )
+    solver_residual_threshold: float = Field(default=1e-5, gt=0, description="Bullet's early-exit residual")
     settle_time: float = Field(default=0.1, ge=0, description="the world is simulated this long before it is saved, s")
     segment_density: float = Field(default=250.0, gt=0, description="kg/m³ of objects built from segments")
     segment_friction: float = Field(default=1.0, ge=0, description="lateral friction of objects built from segments")
@@ -166,13 +194,15 @@ class _WorldObject:
 
 
 class GraspSimulator:
-    """A world to grasp in, with a hand.  Load a world, then ``execute`` poses.
+    """A world to grasp in, with a hand.  Load a world, then ``execute`` poses::
 
-    >>> sim = GraspSimulator()
-    >>> sim.load_scene(description)        # or sim.load_segments(segments, table)
-    >>> outcome = sim.execute(pose)        # always from the world's saved start state
-    >>> sim.remove_object(outcome.object_name)  # after a success, as a robot would
-    >>> sim.close()
+        sim = GraspSimulator(params)             # or GraspSimulator.from_scene_description(...)
+        sim.load_scene(description)              # or sim.load_segments(segments, table)
+        outcome = sim.execute(pose)              # always from the world's saved start state
+        sim.remove_object(outcome.object_name)   # after a success, as a robot would
+        sim.close()                              # or use it as a context manager
+
+    ``sync_scene`` follows a changing description cheaply (the executor uses it).
     """
 
     def __init__(self, params: GraspSimParams | None = None):
@@ -223,7 +253,10 @@ class GraspSimulator:
         self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
         self._call(pybullet.setTimeStep, sim.time_step)
         self._call(
-            pybullet.setPhysicsEngineParameter, numSolverIterations=sim.solver_iterations, deterministicOverlappingPairs=1
+            pybullet.setPhysicsEngineParameter,
+            numSolverIterations=sim.solver_iterations,
+            solverResidualThreshold=sim.solver_residual_threshold,
+            deterministicOverlappingPairs=1,
         )
         self._objects = {}
         self._description = None
@@ -243,19 +276,24 @@ class GraspSimulator:
         self._finish_world("scene_description")
         self._description = description
 
-    def sync_scene(self, description: SceneDescription, tolerance: float = 0.002) -> Literal["unchanged", "removed", "rebuilt"]:
+    def sync_scene(
+        self, description: SceneDescription, tolerance: float = 0.002, angle_tolerance: float = 0.02
+    ) -> Literal["unchanged", "removed", "rebuilt"]:
         """Bring the world in line with a newer description of the same scene, as cheaply as possible.
 
-        Unchanged objects (same URDF, scale, and pose within ``tolerance`` m, or
-        about ``tolerance`` radians) are kept; objects that are gone are removed;
-        anything else (a new or moved object, another table) rebuilds the world.
+        Objects with the same URDF and scale that moved at most ``tolerance`` m and
+        turned at most ``angle_tolerance`` rad are kept; objects that are gone are
+        removed; anything else (a new or moved object, another table) rebuilds the world.
         """
         if self._world == "scene_description" and self._description is not None:
             if description == self._description:
                 return "unchanged"
             wanted = {obj.name: obj for obj in description.objects}
             same_table = abs(description.table_height - self._table_height) < 1e-9
-            kept = all(name in self._objects and self._unchanged(self._objects[name], obj, tolerance) for name, obj in wanted.items())
+            kept = all(
+                name in self._objects and self._unchanged(self._objects[name], obj, tolerance, angle_tolerance)
+                for name, obj in wanted.items()
+            )
             if same_table and kept:
                 for name in [name for name in self._objects if name not in wanted]:
                     self._call(pybullet.removeBody, self._objects.pop(name).body_id)
@@ -266,12 +304,12 @@ class GraspSimulator:
         return "rebuilt"
 
     @staticmethod
-    def _unchanged(loaded: _WorldObject, obj, tolerance: float) -> bool:
+    def _unchanged(loaded: _WorldObject, obj: SceneObject, tolerance: float, angle_tolerance: float) -> bool:
         if loaded.urdf != obj.urdf or loaded.scale != obj.scale:
             return False
         moved = np.linalg.norm(np.subtract(loaded.position, obj.position))
         turned = 2 * math.acos(min(1.0, abs(float(np.dot(loaded.orientation, obj.orientation)))))
-        return bool(moved <= tolerance and turned <= tolerance * 10)
+        return bool(moved <= tolerance and turned <= angle_tolerance)
 
     def load_segments(self, segments: tuple[Segment, ...] | list[Segment], table: TablePlane) -> None:
         """A world built from perception: each segment's convex hull extruded to the table plane, on a table.
@@ -414,12 +452,21 @@ class GraspSimulator:
             self._hand, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], _PARK_POSITION,
         )
         self._call(pybullet.changeConstraint, self._hold, _PARK_POSITION, maxForce=gripper.arm_force)
-        # The Panda's fingers move together (one motor, a rack): a gear keeps them symmetric.
+        # The Panda's fingers move together (one motor, a rack): a gear keeps them symmetric, so the
+        # finger that touches first pushes the object with both motors' force until the other
+        # touches too; then each presses with closing_force.  It must be much stronger than the
+        # motors, or a blocked finger simply stops while the other one goes on.
         self._gear = self._call(
             pybullet.createConstraint,
             self._hand, _LEFT, self._hand, _RIGHT, pybullet.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
         )
-        self._call(pybullet.changeConstraint, self._gear, gearRatio=-1, erp=0.1, maxForce=gripper.closing_force)
+        self._call(
+            pybullet.changeConstraint,
+            self._gear,
+            gearRatio=-1,
+            erp=_GEAR_ERP,
+            maxForce=_GEAR_FORCE_FACTOR * gripper.closing_force,
+        )
 
     # -- the world as it is ------------------------------------------------------------
 
@@ -538,7 +585,8 @@ class _GraspRun:
             return "collision_on_approach", *hit
         grasped = self._close()
         if grasped is None:
-            return "closed_on_nothing", None, f"fingers closed to {self.final_opening * 1000:.1f} mm touching no object with both"
+            opening_mm = self.final_opening * 1000
+            return "closed_on_nothing", None, f"fingers closed to {opening_mm:.1f} mm touching no object with both"
         return self._lift(grasped)
 
     # reach -----------------------------------------------------------------------------
@@ -591,6 +639,9 @@ class _GraspRun:
 
     # dynamics --------------------------------------------------------------------------
 
+    def _check_every(self) -> int:
+        return max(1, int(round(_CHECK_INTERVAL / self.motion.time_step)))
+
     def _step(self, count: int = 1) -> None:
         for _ in range(count):
             self.call(pybullet.stepSimulation)
@@ -631,12 +682,16 @@ class _GraspRun:
                 force=self.gripper.closing_force,
                 maxVelocity=self.gripper.closing_speed,
             )
+        # Closed when the opening stops changing on two checks in a row (stalled on an object,
+        # or shut): a finger may pause for an instant while it pushes the object along.
         max_steps = int(math.ceil(self.motion.close_timeout / self.motion.time_step))
-        while self.steps < max_steps:
-            self._step(_CHECK_EVERY)
-            speeds = [abs(self.call(pybullet.getJointState, self.sim._hand, link)[1]) for link in _FINGER_LINKS]
-            if max(speeds) < _FINGER_STOPPED_SPEED or self._opening_now() < 1e-4:
-                break
+        every = self._check_every()
+        last, still = self._opening_now(), 0
+        while self.steps < max_steps and still < 2:
+            self._step(every)
+            opening = self._opening_now()
+            still = still + 1 if abs(opening - last) < _STALLED_OPENING_CHANGE or opening < _SHUT else 0
+            last = opening
         self.final_opening = self._opening_now()
         both = [name for name, fingers in self._touching().items() if len(fingers) == 2]
         if not both:
@@ -653,14 +708,15 @@ class _GraspRun:
         start = self.sim.start_position(name)
         lift_steps = max(1, int(math.ceil(self.motion.lift_height / self.motion.lift_speed / self.motion.time_step)))
         hold_steps = int(math.ceil(self.motion.hold_time / self.motion.time_step))
+        every = self._check_every()
         for index in range(1, lift_steps + 1):
             self._hold_at(self.target + np.array([0.0, 0.0, self.motion.lift_height * index / lift_steps]))
             self._step()
-            if index % _CHECK_EVERY == 0 and name not in self._touching():
+            if index % every == 0 and name not in self._touching():
                 return self._slipped(name, start, "during the lift")
         done = 0
         while done < hold_steps:
-            chunk = min(_CHECK_EVERY, hold_steps - done)
+            chunk = min(every, hold_steps - done)
             self._step(chunk)
             done += chunk
             if name not in self._touching():
