@@ -134,6 +134,7 @@ class Benchmark:
         with TabletopScene(spec) as scene:
             outcome = SceneOutcome(objects=scene.object_names)
             tries: Counter[str] = Counter()
+            tried_poses: set[tuple] = set()
             try:
                 background = decode_frame(frame_payload(scene.render_background(), frame_id, time.time_ns(), "16UC1", True, None))
                 pipeline.perceive(background)
@@ -146,15 +147,19 @@ class Benchmark:
                     rendering = scene.render()
                     frame = decode_frame(frame_payload(rendering, frame_id, time.time_ns(), "16UC1", False, scene.scene_description()))
                     perceived = pipeline.perceive(frame)
+                    # Best first, skipping poses already tried: a failed grasp leaves the scene as it was,
+                    # so the same pose would fail again; a robot tries its next-best grasp instead.
                     chosen = next(
-                        ((pose, target) for pose in perceived.message.poses  # best first
-                         if (target := target_object(pose, perceived, rendering.labels, rendering.object_names)) in open_objects),
+                        ((pose, target) for pose in perceived.message.poses
+                         if (target := target_object(pose, perceived, rendering.labels, rendering.object_names)) in open_objects
+                         and _pose_key(pose) not in tried_poses),
                         None,
                     )
                     if chosen is None:
                         outcome.gave_up = "no grasp on the objects left"
                         break
                     pose, target = chosen
+                    tried_poses.add(_pose_key(pose))
                     executed = pipeline.execute(_only(perceived, pose))
                     for name, value in {**perceived.message.latency_ms, "executor": executed.executor_ms or 0.0}.items():
                         self.latency[name].append(value)
@@ -213,6 +218,11 @@ class Benchmark:
             wall_time_s=round(wall_s, 2),
             cpu_time_s=round(cpu_s, 2),
         )
+
+
+def _pose_key(pose: GraspPose) -> tuple:
+    """Poses within a millimetre and a degree or so count as the same grasp."""
+    return (tuple(np.round(pose.position, 3)), tuple(np.round(pose.closing_axis, 2)), tuple(np.round(pose.approach, 2)))
 
 
 def _only(perceived: PipelineResult, pose: GraspPose) -> PipelineResult:
