@@ -14,6 +14,7 @@ import signal
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -250,21 +251,23 @@ class Daemon:
             return
         self.notifier.reloading()
         try:
-            resolved = load_and_resolve(self.config_path, registered_stages(self.plugin_manager))
+            resolved = self._keep_session_settings(load_and_resolve(self.config_path, registered_stages(self.plugin_manager)))
             pipeline = Pipeline.build(resolved)
         except ConfigError as exc:
             self._report("config_rejected", None, None, f"reload refused, running config kept: {exc}")
-        except Exception as exc:
+        except Exception as exc:  # a plugin's factory may raise anything
             self._report("config_rejected", None, None, f"reload refused, running config kept: {type(exc).__name__}: {exc}")
         else:
-            old = self.resolved.config
-            new = resolved.config
-            if new.zenoh != old.zenoh or new.keys != old.keys or new.status_period_s != old.status_period_s:
-                log.warning("reload: zenoh, keys and status_period_s changes take effect on restart")
-                new = new.model_copy(update={"zenoh": old.zenoh, "keys": old.keys, "status_period_s": old.status_period_s})
-                resolved = ResolvedConfig(new, resolved.stage_params, resolved.stages, resolved.source)
             self.pipeline.close()
             self.pipeline = pipeline
             self.resolved = resolved
             log.info("reloaded %s: detector %s", self.config_path, pipeline.detector_name)
         self.notifier.ready(f"detector {self.pipeline.detector_name}")
+
+    def _keep_session_settings(self, resolved: ResolvedConfig) -> ResolvedConfig:
+        """The session, keys and status period stay as started; changing them needs a restart."""
+        old, new = self.resolved.config, resolved.config
+        kept = {"zenoh": old.zenoh, "keys": old.keys, "status_period_s": old.status_period_s}
+        if any(getattr(new, name) != value for name, value in kept.items()):
+            log.warning("reload: zenoh, keys and status_period_s changes take effect on restart")
+        return replace(resolved, config=new.model_copy(update=kept))

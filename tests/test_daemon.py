@@ -147,3 +147,21 @@ def test_minimal_publisher_from_protocol_doc_is_answered(start_daemon, tmp_path)
     subprocess.run([sys.executable, str(script)], check=True, timeout=60)
     message = running.grasps.next(where=lambda m: m["frame_id"] == 0)
     assert message["poses"] == []  # a flat, empty view: answered, nothing to grasp
+
+
+def test_camera_link_lost_and_back_daemon_goes_on(start_daemon):
+    from grasp_daemon.config import ZenohSettings
+    from grasp_daemon.transport import open_session, wait_for_subscriber
+    import threading
+
+    running = start_daemon()
+    learn_background(running)
+    for frame_id in (1, 2):  # each camera session connects, sends one frame and vanishes
+        camera = open_session(ZenohSettings(connect=[running.endpoint]))
+        publisher = camera.declare_publisher(running.daemon.keys.frames)
+        assert wait_for_subscriber(publisher, 10, threading.Event())
+        publisher.put(payload_of(render([SMALL_BOX], frame_id=frame_id)))
+        assert len(running.grasps.next(where=lambda m: m["frame_id"] == frame_id)["poses"]) == 1
+        camera.close()
+    status = running.status.next(where=lambda s: s["frames_processed"] >= 3)
+    assert status["errors"] == 0
