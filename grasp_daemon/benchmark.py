@@ -134,7 +134,6 @@ class Benchmark:
         with TabletopScene(spec) as scene:
             outcome = SceneOutcome(objects=scene.object_names)
             tries: Counter[str] = Counter()
-            tried_poses: set[tuple] = set()
             try:
                 background = decode_frame(frame_payload(scene.render_background(), frame_id, time.time_ns(), "16UC1", True, None))
                 pipeline.perceive(background)
@@ -147,32 +146,29 @@ class Benchmark:
                     rendering = scene.render()
                     frame = decode_frame(frame_payload(rendering, frame_id, time.time_ns(), "16UC1", False, scene.scene_description()))
                     perceived = pipeline.perceive(frame)
-                    # Best first, skipping poses already tried: a failed grasp leaves the scene as it was,
-                    # so the same pose would fail again; a robot tries its next-best grasp instead.
-                    chosen = next(
-                        ((pose, target) for pose in perceived.message.poses
-                         if (target := target_object(pose, perceived, rendering.labels, rendering.object_names)) in open_objects
-                         and _pose_key(pose) not in tried_poses),
-                        None,
-                    )
-                    if chosen is None:
+                    aimed = [
+                        (pose, target) for pose in perceived.message.poses  # best first
+                        if (target := target_object(pose, perceived, rendering.labels, rendering.object_names)) in open_objects
+                    ]
+                    if not aimed:
                         outcome.gave_up = "no grasp on the objects left"
                         break
-                    pose, target = chosen
-                    tried_poses.add(_pose_key(pose))
-                    executed = pipeline.execute(_only(perceived, pose))
+                    targets = {pose.grasp_key(): target for pose, target in aimed}
+                    # The executor skips grasps that already failed here and runs the best other one.
+                    executed = pipeline.execute(_only(perceived, [pose for pose, _ in aimed]))
                     for name, value in {**perceived.message.latency_ms, "executor": executed.executor_ms or 0.0}.items():
                         self.latency[name].append(value)
                     if not executed.executions:
-                        outcome.gave_up = "executor returned no result"
+                        outcome.gave_up = "every grasp proposed was tried"
                         break
-                    result = executed.executions[0]
-                    outcome.attempts.append(result)
-                    tries[target] += 1
-                    outcome.first_attempt.setdefault(target, result.success)
-                    if result.success:
-                        # The simulator knows what it lifted; trust it over the segment's majority label.
-                        scene.remove_object(result.object_name if result.object_name in scene.object_names else target)
+                    for result in executed.executions:  # one, unless max_attempts_per_frame says more
+                        target = targets[result.pose.grasp_key()]
+                        outcome.attempts.append(result)
+                        tries[target] += 1
+                        outcome.first_attempt.setdefault(target, result.success)
+                        if result.success:
+                            # The simulator knows what it lifted; trust it over the segment's majority label.
+                            scene.remove_object(result.object_name if result.object_name in scene.object_names else target)
                 outcome.cleared = not scene.object_names
             finally:
                 pipeline.close()
@@ -220,14 +216,9 @@ class Benchmark:
         )
 
 
-def _pose_key(pose: GraspPose) -> tuple:
-    """Poses within a millimetre and a degree or so count as the same grasp."""
-    return (tuple(np.round(pose.position, 3)), tuple(np.round(pose.closing_axis, 2)), tuple(np.round(pose.approach, 2)))
-
-
-def _only(perceived: PipelineResult, pose: GraspPose) -> PipelineResult:
-    """The perception result with just the chosen pose, for the executor."""
-    return replace(perceived, message=perceived.message.model_copy(update={"poses": [pose]}))
+def _only(perceived: PipelineResult, poses: list[GraspPose]) -> PipelineResult:
+    """The perception result with just these poses, for the executor."""
+    return replace(perceived, message=perceived.message.model_copy(update={"poses": poses}))
 
 
 def format_table(report: BenchmarkReport) -> str:

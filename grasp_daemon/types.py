@@ -276,6 +276,14 @@ class GraspPose(_Strict):
             raise ValueError(f"approach and closing_axis must be perpendicular (dot {dot:.3f})")
         return self
 
+    def grasp_key(self) -> tuple:
+        """Identity of the grasp itself: poses within about a millimetre and a degree share it."""
+        return (
+            tuple(round(v, 3) for v in self.position),
+            tuple(round(v, 2) for v in self.approach),
+            tuple(round(v, 2) for v in self.closing_axis),
+        )
+
     @classmethod
     def from_axes(
         cls,

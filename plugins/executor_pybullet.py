@@ -42,6 +42,7 @@ class PybulletExecutor(Executor):
     def __init__(self, params: PybulletParams):
         self.params = params
         self._simulator: GraspSimulator | None = None
+        self._failed: set[tuple] = set()  # grasp keys that failed in the current world
 
     @property
     def simulator(self) -> GraspSimulator:
@@ -50,17 +51,19 @@ class PybulletExecutor(Executor):
         return self._simulator
 
     def execute(self, inputs: ExecutionInput) -> list[ExecutionResult]:
-        if not inputs.poses:
+        if not inputs.poses or not self._load_world(inputs):
             return []
-        if not self._load_world(inputs):
-            return []
+        # Every attempt starts from the same world state, so a grasp that failed fails again:
+        # like a robot, try the next-best grasp instead of repeating one that failed.
+        untried = [pose for pose in inputs.poses if pose.grasp_key() not in self._failed]
         results = []
-        for pose in inputs.poses[: self.params.max_attempts_per_frame]:
+        for pose in untried[: self.params.max_attempts_per_frame]:
             outcome = self.simulator.execute(pose)
             log.debug("frame %d: %s %s (%s)", inputs.frame.frame_id, outcome.reason, outcome.object_name, outcome.detail)
             results.append(outcome.execution_result(pose, executor="pybullet"))
             if outcome.success:
                 break
+            self._failed.add(pose.grasp_key())
         return results
 
     def _load_world(self, inputs: ExecutionInput) -> bool:
@@ -72,12 +75,14 @@ class PybulletExecutor(Executor):
         if world == "scene_description":
             if description is None:
                 raise ValueError("world is 'scene_description' but the frame carries no scene description")
-            self.simulator.sync_scene(description)
+            if self.simulator.sync_scene(description) == "rebuilt":
+                self._failed.clear()  # another scene: earlier failures say nothing about it
             return True
         if inputs.table is None:
             log.warning("frame %d: the segmentation found no table, nothing executed", inputs.frame.frame_id)
             return False
         self.simulator.load_segments(inputs.segments, inputs.table)
+        self._failed.clear()  # a new world every frame
         return True
 
     def close(self) -> None:

@@ -16,7 +16,7 @@ import zenoh
 from grasp_daemon.config import ZenohSettings, load_and_resolve
 from grasp_daemon.daemon import Daemon
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
-from grasp_daemon.transport import open_session
+from grasp_daemon.transport import open_session, wait_for_subscriber
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "config" / "default.yaml"
@@ -74,17 +74,17 @@ class RunningDaemon:
         self.status = Collector(self.session, keys.status)
         self.executions = Collector(self.session, keys.executions)
         self.publisher = self.session.declare_publisher(keys.frames)
-        self._wait_connected()
+        # Frames put before the daemon's subscriber is matched would be lost.
+        assert wait_for_subscriber(self.publisher, 10, threading.Event()), "daemon never became reachable"
+        self._wait_for_our_subscribers()
 
-    def _wait_connected(self) -> None:
-        # The daemon's liveliness token reaches us once the link is up.
+    def _wait_for_our_subscribers(self) -> None:
+        """Our collectors must be known to the daemon before it publishes the first answer."""
+        publishers = self.daemon._publishers
         deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            replies = list(self.session.liveliness().get(self.daemon.keys.alive, timeout=1.0))
-            if any(reply.ok is not None for reply in replies):
-                return
-            time.sleep(0.1)
-        raise AssertionError("daemon never became reachable")
+        while not all(p.matching_status.matching for p in publishers.values()):
+            assert time.monotonic() < deadline, "the daemon never saw our subscribers"
+            time.sleep(0.02)
 
     def send(self, payload: bytes) -> None:
         self.publisher.put(payload)

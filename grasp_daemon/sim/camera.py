@@ -112,15 +112,16 @@ class _ClearingListener:
             self._executed.add(result.pose.frame_id)
             self._answered.notify_all()
 
-    def wait_for_answer(self, frame_id: int, timeout_s: float) -> None:
-        """Until the frame's poses are published and, if there were any, executed (or timeout)."""
-        def answered() -> bool:
-            poses = self._poses.get(frame_id)
-            return poses == 0 or (poses is not None and frame_id in self._executed)
-
+    def wait_for_answer(self, frame_id: int, grasps_timeout_s: float, execution_timeout_s: float) -> bool:
+        """Wait for the frame's poses and, if there were any, their execution.  False when poses
+        came but nothing was executed: the executor has no untried grasp left."""
         with self._answered:
-            if not self._answered.wait_for(answered, timeout_s):
-                log.warning("no complete answer to frame %d within %.0f s; going on", frame_id, timeout_s)
+            if not self._answered.wait_for(lambda: frame_id in self._poses, grasps_timeout_s):
+                log.warning("no grasp message for frame %d within %.0f s; going on", frame_id, grasps_timeout_s)
+                return True
+            if self._poses[frame_id] == 0:
+                return True
+            return self._answered.wait_for(lambda: frame_id in self._executed, execution_timeout_s)
 
 
 def run_sim_camera(
@@ -134,6 +135,7 @@ def run_sim_camera(
     clear_key: str | None = None,
     grasps_key: str = "grasp_daemon/grasps",
     answer_timeout_s: float = 15.0,
+    execution_timeout_s: float = 3.0,
     progress: bool = False,
     stop_event: threading.Event | None = None,
     wait_for_subscriber_s: float = 5.0,
@@ -146,7 +148,8 @@ def run_sim_camera(
 
     With ``clear_key`` (the executions key) the camera clears the table: it waits for the
     daemon's answer to each frame (on ``grasps_key``, then ``clear_key``), removes what was
-    lifted, and stops once the table is empty.
+    lifted, and stops once the table is empty or the executor has no untried grasp left
+    (poses published, nothing executed within ``execution_timeout_s``).
     """
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")
@@ -191,7 +194,9 @@ def run_sim_camera(
                 published += 1
                 bar.update()
                 if clearing is not None and not background:
-                    clearing.wait_for_answer(published - 1, answer_timeout_s)
+                    if not clearing.wait_for_answer(published - 1, answer_timeout_s, execution_timeout_s):
+                        log.info("sim-camera: poses but no execution: the executor has no untried grasp left")
+                        break
                 # Keep the rate without bursting to catch up after a slow frame.
                 next_frame_at = max(next_frame_at + period_s, time.monotonic())
                 stop_event.wait(next_frame_at - time.monotonic())
