@@ -25,6 +25,9 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
 class ZenohSettings(_Section):
     mode: Literal["peer", "client", "router"] = "peer"
     listen: list[str] = Field(default_factory=list, description="endpoints such as tcp/127.0.0.1:7447")
@@ -58,7 +61,8 @@ class GripperSettings(_Section):
 
 
 class DaemonConfig(_Section):
-    zenoh: ZenohSettings = ZenohSettings()
+    # The daemon listens where the other tools connect by default.
+    zenoh: ZenohSettings = ZenohSettings(listen=[DEFAULT_ENDPOINT])
     keys: Keys = Keys()
     background: str = "mog2"
     segmentation: str = "tabletop"
