@@ -46,6 +46,14 @@ grasp_filter:
   max_opening: 0.08
   max_approach_angle_deg: 30
 
+# Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
+ros2:
+  enabled: false
+  domain_id: 0
+  poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
+  best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
+  frame_id: base_link
+
 max_poses: 10
 status_period_s: 1.0
 min_valid_depth: 0.05

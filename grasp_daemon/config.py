@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage
 from grasp_daemon.protocol import DEFAULT_MIN_VALID_DEPTH
+from grasp_daemon.ros2 import Ros2Settings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
 from grasp_daemon.types import GripperLimits
 
@@ -73,6 +74,7 @@ class DaemonConfig(_Section):
     )
     gripper: GripperSettings = GripperSettings()
     grasp_filter: GraspFilterConfig = GraspFilterConfig()
+    ros2: Ros2Settings = Ros2Settings()
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)

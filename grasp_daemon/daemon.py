@@ -26,6 +26,7 @@ from grasp_daemon.config import ConfigError, ResolvedConfig, load_and_resolve
 from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import FrameError, decode_frame
+from grasp_daemon.ros2 import Ros2GraspPublisher
 from grasp_daemon.sdnotify import SystemdNotifier, watchdog_interval
 from grasp_daemon.transport import open_session
 from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageLatency
@@ -33,6 +34,7 @@ from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageL
 log = logging.getLogger("grasp_daemon")
 
 LATENCY_WINDOW = 500  # frames kept for the status percentiles
+RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2")  # bound to the session
 
 
 class LatestFrame:
@@ -174,6 +176,7 @@ class Daemon:
             name: self._session.declare_publisher(getattr(config.keys, name), encoding=json_encoding)
             for name in ("grasps", "executions", "status", "errors")
         }
+        self._ros2 = Ros2GraspPublisher(self._session, config.ros2) if config.ros2.enabled else None
         self._token = self._session.liveliness().declare_token(config.keys.alive)
         self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
 
@@ -184,6 +187,8 @@ class Daemon:
             self._token.undeclare()
             for publisher in self._publishers.values():
                 publisher.undeclare()
+            if self._ros2 is not None:
+                self._ros2.close()
             self._session.close()
             self._session = None
 
@@ -198,6 +203,8 @@ class Daemon:
         try:
             perceived = self.pipeline.perceive(frame)
             self._publishers["grasps"].put(perceived.message.model_dump_json())
+            if self._ros2 is not None:
+                self._ros2.publish(perceived.message)
             result = self.pipeline.execute(perceived)
         except StageFailure as exc:
             log.debug("stage failure", exc_info=exc.error)
@@ -265,9 +272,9 @@ class Daemon:
         self.notifier.ready(f"detector {self.pipeline.detector_name}")
 
     def _keep_session_settings(self, resolved: ResolvedConfig) -> ResolvedConfig:
-        """The session, keys and status period stay as started; changing them needs a restart."""
+        """Settings bound to the session stay as started; changing them needs a restart."""
         old, new = self.resolved.config, resolved.config
-        kept = {"zenoh": old.zenoh, "keys": old.keys, "status_period_s": old.status_period_s}
+        kept = {name: getattr(old, name) for name in RESTART_ONLY_SETTINGS}
         if any(getattr(new, name) != value for name, value in kept.items()):
-            log.warning("reload: zenoh, keys and status_period_s changes take effect on restart")
+            log.warning("reload: changes to %s take effect on restart", ", ".join(RESTART_ONLY_SETTINGS))
         return replace(resolved, config=new.model_copy(update=kept))

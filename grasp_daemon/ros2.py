@@ -1,0 +1,134 @@
+"""Grasp poses for ROS 2 tools, over the daemon's own Zenoh session, as rmw_zenoh expects them.
+
+With ``ros2.enabled`` the daemon also publishes, for every processed frame,
+
+* ``geometry_msgs/msg/PoseArray`` on ``ros2.poses_topic``: all poses, best first;
+* ``geometry_msgs/msg/PoseStamped`` on ``ros2.best_topic``: the best pose (nothing when none).
+
+rmw_zenoh (ROS 2 Jazzy) carries a topic on the key
+``<domain_id>/<topic without leading slash>/<DDS type name>/<RIHS01 type hash>`` with a CDR
+payload and a mandatory 33-byte attachment (sequence number, source timestamp, publisher
+GID); a sample without it is dropped.  The CDR is written here by hand (two fixed message
+types do not justify a serialisation library at run time); tests check it against rosbags.
+The daemon does not declare rmw_zenoh's graph liveliness tokens, so ROS 2 tools do not list
+the topics: name the type explicitly (see docs/ros2.md).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import time
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from grasp_daemon.types import GraspMessage, GraspPose
+
+POSE_ARRAY = ("geometry_msgs::msg::dds_::PoseArray_", "RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0")
+POSE_STAMPED = ("geometry_msgs::msg::dds_::PoseStamped_", "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8")
+CDR_LITTLE_ENDIAN = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little-endian
+
+
+class Ros2Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool = False
+    domain_id: int = Field(default=0, ge=0, le=232, description="ROS_DOMAIN_ID")
+    poses_topic: str = "/grasp_daemon/grasp_poses"
+    best_topic: str = "/grasp_daemon/best_grasp"
+    frame_id: str = Field(default="base_link", description="header.frame_id: the robot base frame of the poses")
+
+    @field_validator("poses_topic", "best_topic")
+    @classmethod
+    def _topic(cls, value: str) -> str:
+        if not value.startswith("/") or value.endswith("/") or "//" in value or " " in value:
+            raise ValueError(f"{value!r} is not a fully qualified ROS topic name like /grasp_daemon/best_grasp")
+        return value
+
+
+def topic_key(domain_id: int, topic: str, message_type: tuple[str, str]) -> str:
+    dds_type, type_hash = message_type
+    return f"{domain_id}/{topic.strip('/')}/{dds_type}/{type_hash}"
+
+
+class _CdrWriter:
+    """Little-endian CDR with alignment counted from the end of the encapsulation header."""
+
+    def __init__(self) -> None:
+        self._body = bytearray()
+
+    def _align(self, size: int) -> None:
+        self._body += b"\0" * (-len(self._body) % size)
+
+    def pack(self, fmt: str, *values) -> None:
+        self._align(struct.calcsize("<" + fmt.lstrip("0123456789")[0]))  # align to the first field
+        self._body += struct.pack("<" + fmt, *values)
+
+    def string(self, text: str) -> None:
+        encoded = text.encode() + b"\0"
+        self.pack("I", len(encoded))
+        self._body += encoded
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        self.pack("iI", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        self.string(frame_id)
+
+    def pose(self, pose: GraspPose) -> None:
+        self.pack("7d", *pose.position, *pose.orientation)  # Point xyz, then Quaternion xyzw
+
+    def bytes(self) -> bytes:
+        return CDR_LITTLE_ENDIAN + bytes(self._body)
+
+
+def pose_array_cdr(stamp_ns: int, frame_id: str, poses: list[GraspPose]) -> bytes:
+    writer = _CdrWriter()
+    writer.header(stamp_ns, frame_id)
+    writer.pack("I", len(poses))
+    for pose in poses:
+        writer.pose(pose)
+    return writer.bytes()
+
+
+def pose_stamped_cdr(stamp_ns: int, frame_id: str, pose: GraspPose) -> bytes:
+    writer = _CdrWriter()
+    writer.header(stamp_ns, frame_id)
+    writer.pose(pose)
+    return writer.bytes()
+
+
+def rmw_attachment(sequence: int, source_time_ns: int, gid: bytes) -> bytes:
+    """rmw_zenoh's per-sample attachment: int64 sequence, int64 source time, GID length, GID."""
+    if len(gid) != 16:
+        raise ValueError("an rmw_zenoh GID has 16 bytes")
+    return struct.pack("<qqB", sequence, source_time_ns, len(gid)) + gid
+
+
+class _Ros2Topic:
+    def __init__(self, session: zenoh.Session, key: str):
+        self.publisher = session.declare_publisher(key)
+        self.gid = os.urandom(16)  # a publisher's identity for rmw_zenoh
+        self.sequence = 0
+
+    def put(self, payload: bytes) -> None:
+        self.sequence += 1
+        self.publisher.put(payload, attachment=rmw_attachment(self.sequence, time.time_ns(), self.gid))
+
+
+class Ros2GraspPublisher:
+    """Publishes each GraspMessage as a PoseArray and its best pose as a PoseStamped."""
+
+    def __init__(self, session: zenoh.Session, settings: Ros2Settings):
+        self.settings = settings
+        self._poses = _Ros2Topic(session, topic_key(settings.domain_id, settings.poses_topic, POSE_ARRAY))
+        self._best = _Ros2Topic(session, topic_key(settings.domain_id, settings.best_topic, POSE_STAMPED))
+
+    def publish(self, message: GraspMessage) -> None:
+        frame_id = self.settings.frame_id
+        self._poses.put(pose_array_cdr(message.stamp_ns, frame_id, message.poses))
+        if message.poses:
+            self._best.put(pose_stamped_cdr(message.stamp_ns, frame_id, message.poses[0]))
+
+    def close(self) -> None:
+        self._poses.publisher.undeclare()
+        self._best.publisher.undeclare()

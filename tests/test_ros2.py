@@ -1,0 +1,93 @@
+"""Poses for ROS 2 tools: CDR and type hashes as rosbags (ROS 2 Jazzy) has them, on rmw_zenoh's keys."""
+
+from __future__ import annotations
+
+import queue
+import struct
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from grasp_daemon.ros2 import POSE_ARRAY, POSE_STAMPED, pose_array_cdr, pose_stamped_cdr, rmw_attachment, topic_key
+from grasp_daemon.types import GraspPose
+from synthetic import SMALL_BOX, TALL_BOX, render
+from test_daemon import learn_background, send_and_wait
+
+
+@pytest.fixture(scope="module")
+def jazzy():
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def pose(x: float, frame_id: int = 4) -> GraspPose:
+    return GraspPose.from_axes(np.array([x, -0.1, 0.7]), np.array([0, 0, -1.0]), np.array([0.6, 0.8, 0]),
+                               width=0.04, score=1.0, detector="t", frame_id=frame_id, stamp_ns=0, segment_id=0)
+
+
+def assert_same_pose(ros_pose, grasp: GraspPose) -> None:
+    position, orientation = ros_pose.position, ros_pose.orientation
+    assert [position.x, position.y, position.z] == grasp.position
+    assert [orientation.x, orientation.y, orientation.z, orientation.w] == grasp.orientation
+
+
+@pytest.mark.parametrize("message_type, name", [(POSE_ARRAY, "geometry_msgs/msg/PoseArray"),
+                                                (POSE_STAMPED, "geometry_msgs/msg/PoseStamped")])
+def test_type_names_and_hashes_are_jazzys(jazzy, message_type, name):
+    dds_type, type_hash = message_type
+    package, _, message = name.split("/")
+    assert dds_type == f"{package}::msg::dds_::{message}_"
+    assert type_hash == jazzy.hash_rihs01(name)
+
+
+@pytest.mark.parametrize("frame_id", ["base_link", "b", "odd_length_frame"])
+def test_pose_array_cdr_reads_back_in_rosbags(jazzy, frame_id):
+    poses = [pose(0.5), pose(0.61)]
+    stamp_ns = 1_765_737_600_123_456_789
+    message = jazzy.deserialize_cdr(pose_array_cdr(stamp_ns, frame_id, poses), "geometry_msgs/msg/PoseArray")
+    assert message.header.frame_id == frame_id
+    assert (message.header.stamp.sec, message.header.stamp.nanosec) == (1_765_737_600, 123_456_789)
+    assert len(message.poses) == 2
+    for ros_pose, grasp in zip(message.poses, poses):
+        assert_same_pose(ros_pose, grasp)
+    empty = jazzy.deserialize_cdr(pose_array_cdr(stamp_ns, frame_id, []), "geometry_msgs/msg/PoseArray")
+    assert list(empty.poses) == []
+
+
+def test_pose_stamped_cdr_is_byte_for_byte_rosbags(jazzy):
+    grasp = pose(0.5)
+    ours = pose_stamped_cdr(2_000_000_007, "base_link", grasp)
+    message = jazzy.deserialize_cdr(ours, "geometry_msgs/msg/PoseStamped")
+    assert_same_pose(message.pose, grasp)
+    assert jazzy.serialize_cdr(message, "geometry_msgs/msg/PoseStamped").tobytes() == ours
+
+
+def test_attachment_is_rmw_zenohs_33_bytes():
+    gid = bytes(range(16))
+    attachment = rmw_attachment(7, 123, gid)
+    assert len(attachment) == 33
+    assert struct.unpack_from("<qqB", attachment) == (7, 123, 16) and attachment[17:] == gid
+
+
+def test_daemon_publishes_ros2_pose_array_and_best_pose_on_rmw_zenoh_keys(start_daemon, jazzy):
+    running = start_daemon(ros2={"enabled": True, "domain_id": 3, "poses_topic": "/robot/grasps",
+                                 "best_topic": "/robot/best_grasp", "frame_id": "panda_link0"})
+    arrays, bests = queue.Queue(), queue.Queue()
+    keys = (topic_key(3, "/robot/grasps", POSE_ARRAY), topic_key(3, "/robot/best_grasp", POSE_STAMPED))
+    assert keys[0] == "3/robot/grasps/geometry_msgs::msg::dds_::PoseArray_/" + POSE_ARRAY[1]
+    subscribers = [running.session.declare_subscriber(keys[0], arrays.put),
+                   running.session.declare_subscriber(keys[1], bests.put)]
+    learn_background(running)
+    message = send_and_wait(running, render([SMALL_BOX, TALL_BOX], frame_id=1))
+    samples = [arrays.get(timeout=10), arrays.get(timeout=10)]  # background frame, then frame 1
+    attachments = [struct.unpack_from("<qqB", s.attachment.to_bytes()) for s in samples]
+    assert [a[0] for a in attachments] == [1, 2] and all(a[2] == 16 for a in attachments)
+    ros_array = jazzy.deserialize_cdr(samples[1].payload.to_bytes(), "geometry_msgs/msg/PoseArray")
+    assert ros_array.header.frame_id == "panda_link0" and len(ros_array.poses) == len(message["poses"]) == 2
+    for ros_pose, grasp in zip(ros_array.poses, message["poses"]):
+        assert_same_pose(ros_pose, GraspPose.model_validate(grasp))
+    best = jazzy.deserialize_cdr(bests.get(timeout=10).payload.to_bytes(), "geometry_msgs/msg/PoseStamped")
+    assert_same_pose(best.pose, GraspPose.model_validate(message["poses"][0]))
+    assert bests.empty()  # the empty background frame has no best pose
+    for subscriber in subscribers:
+        subscriber.undeclare()
