@@ -9,6 +9,8 @@ from synthetic import Box, segment_scene
 
 from grasp_daemon.config import DaemonConfig, resolve
 from grasp_daemon.pipeline import Pipeline
+from grasp_daemon.protocol import decode_frame
+from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.sim.gripper import GraspSimulator
 from grasp_daemon.sim.scene import TABLE_HEIGHT, CameraSpec, SceneSpec, TabletopScene
@@ -16,7 +18,6 @@ from grasp_daemon.types import (
     DetectionInput,
     ExecutionResult,
     Frame,
-    FrameHeader,
     GraspPose,
     GripperLimits,
     SceneDescription,
@@ -181,15 +182,8 @@ def pipeline(executor_params: dict | None = None) -> Pipeline:
 
 
 def frame_of(rendering, frame_id: int, description: SceneDescription | None, background: bool = False) -> Frame:
-    header = FrameHeader(
-        frame_id=frame_id,
-        stamp_ns=frame_id,
-        depth_encoding="32FC1",
-        background=background,
-        scene=description,
-        **rendering.header_fields,
-    )
-    return Frame(header=header, color=rendering.color, depth=rendering.depth)
+    """The frame sim-camera would send for this rendering, as the daemon decodes it."""
+    return decode_frame(frame_payload(rendering, frame_id, frame_id, "32FC1", background, description))
 
 
 @pytest.fixture(scope="module")
