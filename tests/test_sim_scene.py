@@ -101,9 +101,9 @@ def test_picking_is_seeded_and_repeats_only_when_it_must():
     assert pick_objects("duck_vhacd.urdf", 3, np.random.default_rng(0)) == ["duck_vhacd.urdf"] * 3
     with pytest.raises(ValueError, match="count"):
         pick_objects("random:0-9", -1, np.random.default_rng(0))
-    spec = SceneSpec.from_object_spec("duck_vhacd.urdf", 2, 0, camera=SMALL_CAMERA)
-    with TabletopScene(spec) as ducks:
-        assert set(ducks.object_names) == {"duck_vhacd#1", "duck_vhacd#2"}
+    spec = SceneSpec.from_object_spec("random:7", 2, 0, camera=SMALL_CAMERA)
+    with TabletopScene(spec) as twins:
+        assert set(twins.object_names) == {"random_urdfs/007#1", "random_urdfs/007#2"}
 
 
 def test_backprojected_depth_lands_on_the_table_and_inside_the_objects(scene):
@@ -237,10 +237,27 @@ def test_sim_camera_publishes_decodable_frames_and_clears_lifted_objects():
     assert summaries and summaries[0].removed_objects == (target,)
 
 
-def test_described_pose_reloads_the_object_where_it_is():
+OFFSET_INERTIA_URDF = """<?xml version="1.0"?>
+<robot name="offset_box">
+  <link name="base">
+    <inertial>
+      <origin xyz="0.03 -0.02 0.01"/>
+      <mass value="0.1"/>
+      <inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/>
+    </inertial>
+    <collision><origin xyz="0 0 0.02"/><geometry><box size="0.06 0.04 0.04"/></geometry></collision>
+    <visual><origin xyz="0 0 0.02"/><geometry><box size="0.06 0.04 0.04"/></geometry></visual>
+  </link>
+</robot>
+"""
+
+
+def test_described_pose_reloads_the_object_where_it_is(tmp_path):
     """Position/orientation are the URDF base frame (not PyBullet's inertial frame), so an
     executor that loads the URDF at them gets the object exactly where it rests."""
-    spec = SceneSpec(seed=1, objects=("teddy_vhacd.urdf", "duck_vhacd.urdf", "objects/mug.urdf"), camera=SMALL_CAMERA)
+    offset_box = tmp_path / "offset_box.urdf"  # its centre of mass is not at its URDF origin
+    offset_box.write_text(OFFSET_INERTIA_URDF)
+    spec = SceneSpec(seed=1, objects=(str(offset_box), "random_urdfs/012/012.urdf"), camera=SMALL_CAMERA)
     with TabletopScene(spec) as scene:
         description = scene.scene_description()
     client = pybullet.connect(pybullet.DIRECT)
