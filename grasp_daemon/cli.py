@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 
 from grasp_daemon.config import ConfigError, DaemonConfig, ZenohSettings, load_and_resolve, load_config
+from grasp_daemon.transport import TransportError
 
 DEFAULT_CONFIG = "config/default.yaml"
 
@@ -28,13 +29,8 @@ def client_settings(config: DaemonConfig, connect: tuple[str, ...], listen: tupl
     return ZenohSettings(mode="peer", connect=targets, multicast_scouting=daemon.multicast_scouting)
 
 
-def _config_or_exit(path: str | None) -> DaemonConfig:
-    if path is None:
-        return DaemonConfig()
-    try:
-        return load_config(path)
-    except ConfigError as exc:
-        raise click.ClickException(str(exc)) from None
+def _config_or_defaults(path: str | None) -> DaemonConfig:
+    return DaemonConfig() if path is None else load_config(path)
 
 
 config_option = click.option(
@@ -45,7 +41,17 @@ connect_option = click.option("--connect", multiple=True, help="Zenoh endpoint t
 listen_option = click.option("--listen", multiple=True, help="Zenoh endpoint to listen on")
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """Turns the errors a user can act on into one-line messages instead of tracebacks."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except (ConfigError, TransportError) as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--log-level", default="info", type=click.Choice(["debug", "info", "warning", "error"]), show_default=True)
 @click.version_option(package_name="grasp-daemon")
 def main(log_level: str) -> None:
@@ -59,11 +65,7 @@ def run(config_path: str) -> None:
     """Run the daemon until SIGTERM; SIGHUP reloads the config."""
     from grasp_daemon.daemon import Daemon
 
-    try:
-        daemon = Daemon.from_config_file(config_path)
-    except ConfigError as exc:
-        raise click.ClickException(str(exc)) from None
-    daemon.run()
+    Daemon.from_config_file(config_path).run()
 
 
 @main.command("check-config")
@@ -112,7 +114,7 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, seed
     from grasp_daemon.sim.camera import run_sim_camera
     from grasp_daemon.sim.scene import CameraSpec, SceneSpec
 
-    config = _config_or_exit(config_path)
+    config = _config_or_defaults(config_path)
     summary = run_sim_camera(
         client_settings(config, connect, listen),
         key=key or config.keys.frames,
@@ -139,7 +141,7 @@ def record(config_path, connect, listen, out, frames, duration) -> None:
     """Record frames from the frames key into an MCAP file (Ctrl-C ends it)."""
     from grasp_daemon.recording import record as record_frames
 
-    config = _config_or_exit(config_path)
+    config = _config_or_defaults(config_path)
     try:
         count = record_frames(client_settings(config, connect, listen), config.keys.frames, out, frames, duration,
                               progress=True)
@@ -159,7 +161,7 @@ def replay(config_path, connect, listen, path, rate, loops) -> None:
     """Publish a recording's frames on the frames key, with their recorded timing."""
     from grasp_daemon.recording import replay as replay_frames
 
-    config = _config_or_exit(config_path)
+    config = _config_or_defaults(config_path)
     try:
         count = replay_frames(client_settings(config, connect, listen), config.keys.frames, path, rate, loops, progress=True)
     except ValueError as exc:
@@ -178,11 +180,8 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
     """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
     from grasp_daemon.demo import run_demo
 
-    try:
-        ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
-                      seed=seed, executor=executor)
-    except ConfigError as exc:
-        raise click.ClickException(str(exc)) from None
+    ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
+                  seed=seed, executor=executor)
     sys.exit(0 if ok else 1)
 
 
@@ -204,11 +203,11 @@ def benchmark(detector, config_path, object_spec, scenes, objects_per_scene, see
 
     if config_path is None and Path(DEFAULT_CONFIG).exists():
         config_path = DEFAULT_CONFIG
-    config = _config_or_exit(config_path).model_copy(update={"detector": detector, "executor": "pybullet"})
+    config = _config_or_defaults(config_path).model_copy(update={"detector": detector, "executor": "pybullet"})
     try:
         runner = Benchmark(config, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height,
                            source=config_path or "<defaults>")
-    except (ConfigError, ValueError) as exc:
+    except ValueError as exc:  # a bad object SPEC
         raise click.ClickException(str(exc)) from None
     report = runner.run(progress=True)
     click.echo(format_table(report))

@@ -147,7 +147,11 @@ class Daemon:
                     self._reload()
                 payload = self.inbox.take(wait)
                 if payload is not None:
-                    self._handle(payload)
+                    try:
+                        self._handle(payload)
+                    except Exception as exc:  # last line of defence: the loop must outlive any frame
+                        log.exception("unexpected failure while handling a frame")
+                        self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
         finally:
             self.notifier.stopping()
             self._stop.set()

@@ -23,8 +23,18 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     return config
 
 
+class TransportError(RuntimeError):
+    """The Zenoh session could not be opened (an endpoint in use, a malformed locator...)."""
+
+
 def open_session(settings: ZenohSettings) -> zenoh.Session:
-    return zenoh.open(zenoh_config(settings))
+    try:
+        return zenoh.open(zenoh_config(settings))
+    except zenoh.ZError as exc:
+        # Zenoh's message ends with Rust source locations that mean nothing to a user.
+        problem = str(exc).split(" at /")[0]
+        raise TransportError(f"cannot open the Zenoh session (mode {settings.mode}, listen {settings.listen}, "
+                             f"connect {settings.connect}): {problem}") from None
 
 
 # Zenoh sends puts asynchronously: closing right after the last put can lose it.
