@@ -157,3 +157,15 @@ def test_service_lifecycle_notify_reload_swap_and_sigterm(tmp_path, third_party_
         session.close()
         if process.poll() is None:
             process.kill()
+
+
+def test_endpoint_in_use_is_a_clear_error_not_a_traceback(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        config = write_config(tmp_path / "daemon.yaml", endpoint)
+        run = subprocess.run([*GRASP_DAEMON, "run", "--config", str(config)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1
+    assert f"cannot open the Zenoh session (mode peer, listen ['{endpoint}']" in run.stderr
+    assert "Address already in use" in run.stderr and "Traceback" not in run.stderr
