@@ -156,6 +156,27 @@ def test_sync_scene_removes_what_left_and_rebuilds_what_moved(box_description):
         assert simulator.object_names == ()
 
 
+def test_removing_a_lifted_object_keeps_the_others_start_state(box_description):
+    """After a lift, the world without that object must be the described one, not the one the
+    grasp left behind (hand in the air, neighbours nudged)."""
+    box = box_description.objects[0]
+    shift = np.array([0.0, 0.15, 0.0])
+    neighbour = box.model_copy(update={
+        "name": "neighbour", "position": (np.array(box.position) + shift).tolist(),
+        "aabb_min": (np.array(box.aabb_min) + shift).tolist(), "aabb_max": (np.array(box.aabb_max) + shift).tolist(),
+    })
+    both = box_description.model_copy(update={"objects": [box, neighbour]})
+    only_neighbour = box_description.model_copy(update={"objects": [neighbour]})
+    on_neighbour = grasp([BOX_XY[0], BOX_XY[1] + 0.15, BOX_TOP - 0.02])
+    with GraspSimulator.from_scene_description(both) as simulator, \
+            GraspSimulator.from_scene_description(only_neighbour) as fresh:
+        before = simulator.start_position("neighbour")
+        assert simulator.execute(CENTRED).success
+        assert simulator.sync_scene(only_neighbour) == "removed"
+        assert np.allclose(simulator.start_position("neighbour"), before, atol=1e-6)
+        assert simulator.execute(on_neighbour).reason == fresh.execute(on_neighbour).reason == "lifted"
+
+
 def test_segments_world_lifts_a_box_from_its_hull():
     box = Box(center_xy=BOX_XY, size=BOX_SIZE)
     frame, foreground, segmentation = segment_scene([box])

@@ -296,8 +296,7 @@ class GraspSimulator:
             )
             if same_table and kept:
                 for name in [name for name in self._objects if name not in wanted]:
-                    self._call(pybullet.removeBody, self._objects.pop(name).body_id)
-                self._finish_world("scene_description", settle=False)
+                    self.remove_object(name)  # from the saved start state, not where the last grasp left it
                 self._description = description
                 return "removed"
         self.load_scene(description)
