@@ -1,5 +1,6 @@
 # grasp-daemon config.  `grasp-daemon check-config config/default.yaml` checks it.
-# Swap the detector by changing one line: `detector: pca` -> `detector: haf`.
+# Swap the detector by changing one line: `detector: pca` -> `detector: <another installed
+# detector>` (`grasp-daemon plugins` lists them).
 
 zenoh:
   mode: peer
@@ -35,15 +36,15 @@ params:
     pca:
       margin: 0.01
 
-gripper:
+gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m
   finger_depth: 0.04   # m
 
-# Always applied after the detector: nothing outside this box is published.
+# Always applied after the detector: nothing outside this box, wider than
+# gripper.max_opening or tilted more than this from straight down is published.
 grasp_filter:
   workspace_min: [0.2, -0.5, 0.55]
   workspace_max: [1.0, 0.5, 1.2]
-  max_opening: 0.08
   max_approach_angle_deg: 30
 
 # Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.

@@ -32,7 +32,6 @@ class GraspFilterConfig(BaseModel):
     workspace_max: list[float] = Field(
         default=[1.0, 0.5, 1.2], min_length=3, max_length=3, description="reachable box, upper corner, base frame, m"
     )
-    max_opening: float = Field(default=0.08, gt=0, description="widest opening of the gripper, m")
     max_approach_angle_deg: float = Field(
         default=30.0, ge=0, le=180, description="max angle between a grasp's approach and straight down"
     )
@@ -49,19 +48,25 @@ class GraspFilterConfig(BaseModel):
         return self
 
 
-def drop_reason(pose: GraspPose, config: GraspFilterConfig) -> DropReason | None:
-    """Why ``pose`` is dropped (the first failing check, in ``DROP_REASONS`` order), or None to keep it."""
+def drop_reason(pose: GraspPose, config: GraspFilterConfig, max_opening: float) -> DropReason | None:
+    """Why ``pose`` is dropped (the first failing check, in ``DROP_REASONS`` order), or None to keep it.
+
+    ``max_opening`` is the gripper's (``gripper.max_opening`` in the daemon config): one
+    number for the detectors and the filter, so neither can disagree with the hand.
+    """
     position = np.asarray(pose.position)
     if np.any(position < config.workspace_min) or np.any(position > config.workspace_max):
         return "outside_workspace"
-    if pose.width > config.max_opening:
+    if pose.width > max_opening:
         return "too_wide"
     if math.degrees(angle_from_vertical(np.asarray(pose.approach))) > config.max_approach_angle_deg:
         return "approach_angle"
     return None
 
 
-def filter_grasps(poses: list[GraspPose], config: GraspFilterConfig) -> tuple[list[GraspPose], dict[str, int]]:
+def filter_grasps(
+    poses: list[GraspPose], config: GraspFilterConfig, max_opening: float
+) -> tuple[list[GraspPose], dict[str, int]]:
     """The poses that pass, in their original order, and how many each check dropped.
 
     Every reason appears in the counts, zero included; a pose failing several
@@ -70,7 +75,7 @@ def filter_grasps(poses: list[GraspPose], config: GraspFilterConfig) -> tuple[li
     kept = []
     dropped = dict.fromkeys(DROP_REASONS, 0)
     for pose in poses:
-        reason = drop_reason(pose, config)
+        reason = drop_reason(pose, config, max_opening)
         if reason is None:
             kept.append(pose)
         else:

@@ -68,7 +68,7 @@ class Pipeline:
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(DetectionInput(frame, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
-            kept, filtered_out = filter_grasps(proposed, config.grasp_filter)
+            kept, filtered_out = filter_grasps(proposed, config.grasp_filter, config.gripper.max_opening)
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())
         message = GraspMessage(

@@ -11,6 +11,7 @@ import numpy as np
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.protocol import encode_frame
 from grasp_daemon.stages import Detector, StageParams, StageSpec
+from grasp_daemon.types import GraspPose
 from synthetic import SMALL_BOX, TALL_BOX, WIDE_BOX, render
 
 
@@ -165,3 +166,34 @@ def test_camera_link_lost_and_back_daemon_goes_on(start_daemon):
         camera.close()
     status = running.status.next(where=lambda s: s["frames_processed"] >= 3)
     assert status["errors"] == 0
+
+
+class WideDetector(Detector):
+    """Ignores the gripper limits it is given: the filter must still stop its poses."""
+
+    name = "wide"
+
+    def __init__(self, params):
+        pass
+
+    def detect(self, inputs):
+        return [
+            GraspPose.from_axes(segment.centroid, np.array([0, 0, -1.0]), np.array([1.0, 0, 0]), width=0.07,
+                                score=1.0, detector=self.name, frame_id=inputs.frame.frame_id,
+                                stamp_ns=inputs.frame.header.stamp_ns, segment_id=segment.segment_id)
+            for segment in inputs.segments
+        ]
+
+
+class WidePlugin:
+    @hookimpl
+    def grasp_daemon_register_stages(self):
+        return [StageSpec("detector", "wide", StageParams, WideDetector, "too wide on purpose")]
+
+
+def test_nothing_wider_than_the_configured_gripper_is_published(start_daemon):
+    running = start_daemon(plugins=(WidePlugin(),), detector="wide", gripper={"max_opening": 0.05, "finger_depth": 0.04})
+    learn_background(running)
+    message = send_and_wait(running, render([SMALL_BOX, TALL_BOX], frame_id=1))
+    assert message["poses"] == []
+    assert message["filtered_out"]["too_wide"] == 2

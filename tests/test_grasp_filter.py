@@ -10,6 +10,7 @@ from grasp_daemon.grasp_filter import GraspFilterConfig, filter_grasps
 from grasp_daemon.types import GraspPose
 
 CONFIG = GraspFilterConfig()
+MAX_OPENING = 0.08
 
 
 def pose(position=(0.5, 0.0, 0.66), approach=(0.0, 0.0, -1.0), width=0.05, segment_id=0) -> GraspPose:
@@ -37,7 +38,7 @@ def tilted(angle_deg: float) -> tuple[float, float, float]:
 def test_good_poses_are_all_kept_in_order():
     poses = [pose(segment_id=i, position=(0.4 + 0.05 * i, 0.1, 0.7)) for i in range(4)]
 
-    kept, dropped = filter_grasps(poses, CONFIG)
+    kept, dropped = filter_grasps(poses, CONFIG, MAX_OPENING)
 
     assert kept == poses
     assert dropped == {"outside_workspace": 0, "too_wide": 0, "approach_angle": 0}
@@ -54,14 +55,14 @@ def test_each_check_drops_its_poses_and_counts_them():
         pose(segment_id=6, approach=(0.0, 0.0, 1.0)),  # from below the table
     ]
 
-    kept, dropped = filter_grasps(poses, CONFIG)
+    kept, dropped = filter_grasps(poses, CONFIG, MAX_OPENING)
 
     assert [p.segment_id for p in kept] == [0, 5]
     assert dropped == {"outside_workspace": 2, "too_wide": 1, "approach_angle": 2}
 
 
 def test_a_pose_failing_several_checks_counts_once_under_the_first():
-    kept, dropped = filter_grasps([pose(position=(2.0, 0.0, 0.7), width=0.2, approach=tilted(80))], CONFIG)
+    kept, dropped = filter_grasps([pose(position=(2.0, 0.0, 0.7), width=0.2, approach=tilted(80))], CONFIG, MAX_OPENING)
 
     assert kept == []
     assert dropped == {"outside_workspace": 1, "too_wide": 0, "approach_angle": 0}
@@ -69,17 +70,17 @@ def test_a_pose_failing_several_checks_counts_once_under_the_first():
 
 def test_limits_come_from_the_config():
     loose = GraspFilterConfig(
-        workspace_min=[-1, -1, 0], workspace_max=[3, 1, 2], max_opening=0.3, max_approach_angle_deg=90
+        workspace_min=[-1, -1, 0], workspace_max=[3, 1, 2], max_approach_angle_deg=90
     )
     poses = [pose(position=(2.0, 0.0, 0.7), width=0.2, approach=tilted(80))]
 
-    assert filter_grasps(poses, loose) == (poses, {"outside_workspace": 0, "too_wide": 0, "approach_angle": 0})
+    assert filter_grasps(poses, loose, max_opening=0.3) == (poses, {"outside_workspace": 0, "too_wide": 0, "approach_angle": 0})
 
 
 def test_the_defaults_cover_the_simulated_tabletop():
     corners = [(x, y, 0.63) for x in (0.35, 0.75) for y in (-0.25, 0.25)]
 
-    kept, _ = filter_grasps([pose(position=corner) for corner in corners], CONFIG)
+    kept, _ = filter_grasps([pose(position=corner) for corner in corners], CONFIG, MAX_OPENING)
 
     assert len(kept) == 4
 
@@ -89,7 +90,7 @@ def test_the_defaults_cover_the_simulated_tabletop():
     [
         {"workspace_min": [0, 0, 1], "workspace_max": [1, 1, 1]},
         {"workspace_min": [0, 0]},
-        {"max_opening": 0},
+        {"max_opening": 0.08},  # the opening is the gripper's (gripper.max_opening), not the filter's
         {"max_approach_angle_deg": 181},
         {"max_width": 0.1},
     ],
