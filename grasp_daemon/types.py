@@ -110,6 +110,9 @@ class FrameHeader(_Strict):
         rotation = matrix[:3, :3]
         if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3):
             raise ValueError("camera_to_base rotation part is not orthonormal")
+        if np.linalg.det(rotation) < 0:
+            # The classic OpenGL-vs-OpenCV slip (one axis flipped): a mirrored world, wrong poses.
+            raise ValueError("camera_to_base rotation is a reflection (determinant -1), not a rotation")
         return value
 
     @property

@@ -116,6 +116,8 @@ def test_depth_without_measurements_is_refused(depth, expected):
 def test_header_model_checks_rotation():
     with pytest.raises(ValueError, match="orthonormal"):
         FrameHeader.model_validate(header_dict(camera_to_base=[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]))
+    with pytest.raises(ValueError, match="reflection"):  # one axis flipped: OpenGL vs OpenCV
+        FrameHeader.model_validate(header_dict(camera_to_base=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 1], [0, 0, 0, 1]]))
 
 
 def test_grasp_pose_quaternion_is_the_gripper_frame():
