@@ -129,13 +129,13 @@ class Daemon:
             signal.signal(signal.SIGTERM, lambda *_: self.stop())
             signal.signal(signal.SIGINT, lambda *_: self.stop())
             signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
-        self._open()
         status_thread = threading.Thread(target=self._status_loop, name="status", daemon=True)
-        status_thread.start()
         ping_every = watchdog_interval()
         wait = min(0.2, ping_every) if ping_every else 0.2
         last_ping = 0.0
         try:
+            self._open()
+            status_thread.start()
             self.notifier.ready(f"grasp-daemon {__version__}: detector {self.pipeline.detector_name}")
             self._ready.set()
             log.info("ready: listening on %s, detector %s", self.keys.frames, self.pipeline.detector_name)
@@ -143,19 +143,20 @@ class Daemon:
                 if ping_every and time.monotonic() - last_ping >= ping_every:
                     self.notifier.watchdog()
                     last_ping = time.monotonic()
-                if self._reload_requested.is_set():
-                    self._reload()
-                payload = self.inbox.take(wait)
-                if payload is not None:
-                    try:
+                try:  # last line of defence: the loop must outlive any frame and any reload
+                    if self._reload_requested.is_set():
+                        self._reload()
+                    payload = self.inbox.take(wait)
+                    if payload is not None:
                         self._handle(payload)
-                    except Exception as exc:  # last line of defence: the loop must outlive any frame
-                        log.exception("unexpected failure while handling a frame")
-                        self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
+                except Exception as exc:
+                    log.exception("unexpected failure in the processing loop")
+                    self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
         finally:
             self.notifier.stopping()
             self._stop.set()
-            status_thread.join(timeout=2)
+            if status_thread.is_alive():
+                status_thread.join(timeout=2)
             self._close()
             log.info("stopped after %d frames", self.frames_processed)
 
@@ -185,14 +186,12 @@ class Daemon:
         self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
 
     def _close(self) -> None:
-        self.pipeline.close()
+        try:
+            self.pipeline.close()
+        except Exception:
+            log.exception("closing the pipeline failed")
         if self._session is not None:
-            self._subscriber.undeclare()
-            self._token.undeclare()
-            for publisher in self._publishers.values():
-                publisher.undeclare()
-            if self._ros2 is not None:
-                self._ros2.close()
+            # Closing the session undeclares everything declared on it.
             self._session.close()
             self._session = None
 
@@ -206,19 +205,28 @@ class Daemon:
             return
         try:
             perceived = self.pipeline.perceive(frame)
-            self._publishers["grasps"].put(perceived.message.model_dump_json())
-            if self._ros2 is not None:
-                self._ros2.publish(perceived.message)
+        except StageFailure as exc:
+            self._report_stage_failure("stage_failed", exc)
+            return
+        self._publishers["grasps"].put(perceived.message.model_dump_json())
+        if self._ros2 is not None:
+            self._ros2.publish(perceived.message)
+        try:
             result = self.pipeline.execute(perceived)
         except StageFailure as exc:
-            log.debug("stage failure", exc_info=exc.error)
-            self._report("stage_failed", exc.frame_id, exc.stage, f"{type(exc.error).__name__}: {exc.error}")
-            return
+            # The poses are out already: the frame counts as processed, its execution failed.
+            self._report_stage_failure("executor_failed", exc)
+            result = perceived
         for execution in result.executions:
             self._publishers["executions"].put(execution.model_dump_json())
         self.frames_processed += 1
-        self.latency.add({**result.message.latency_ms, "executor": result.executor_ms or 0.0})
+        executor_ms = {"executor": result.executor_ms} if result.executor_ms is not None else {}
+        self.latency.add({**result.message.latency_ms, **executor_ms})
         self._notify_plugins(result)
+
+    def _report_stage_failure(self, kind: str, failure: StageFailure) -> None:
+        log.debug("%s stage failed", failure.stage, exc_info=failure.error)
+        self._report(kind, failure.frame_id, failure.stage, f"{type(failure.error).__name__}: {failure.error}")
 
     def _notify_plugins(self, result: PipelineResult) -> None:
         try:
@@ -279,6 +287,6 @@ class Daemon:
         """Settings bound to the session stay as started; changing them needs a restart."""
         old, new = self.resolved.config, resolved.config
         kept = {name: getattr(old, name) for name in RESTART_ONLY_SETTINGS}
-        if any(getattr(new, name) != value for name, value in kept.items()):
-            log.warning("reload: changes to %s take effect on restart", ", ".join(RESTART_ONLY_SETTINGS))
+        if changed := [name for name, value in kept.items() if getattr(new, name) != value]:
+            log.warning("reload: changes to %s take effect on restart", ", ".join(changed))
         return replace(resolved, config=new.model_copy(update=kept))

@@ -128,7 +128,3 @@ class Ros2GraspPublisher:
         self._poses.put(pose_array_cdr(message.stamp_ns, frame_id, message.poses))
         if message.poses:
             self._best.put(pose_stamped_cdr(message.stamp_ns, frame_id, message.poses[0]))
-
-    def close(self) -> None:
-        self._poses.publisher.undeclare()
-        self._best.publisher.undeclare()

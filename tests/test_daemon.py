@@ -197,3 +197,36 @@ def test_nothing_wider_than_the_configured_gripper_is_published(start_daemon):
     message = send_and_wait(running, render([SMALL_BOX, TALL_BOX], frame_id=1))
     assert message["poses"] == []
     assert message["filtered_out"]["too_wide"] == 2
+
+
+class FailingExecutor:
+    """An executor that raises: the poses are out already, so the frame still counts."""
+
+    def __init__(self, params):
+        pass
+
+    def execute(self, inputs):
+        if inputs.poses:
+            raise RuntimeError("gripper unplugged")
+        return []
+
+    def close(self):
+        raise RuntimeError("and it cannot be closed either")
+
+
+class FailingExecutorPlugin:
+    @hookimpl
+    def grasp_daemon_register_stages(self):
+        return [StageSpec("executor", "failing", StageParams, FailingExecutor, "raises")]
+
+
+def test_failing_executor_is_reported_and_poses_still_published(start_daemon):
+    running = start_daemon(plugins=(FailingExecutorPlugin(),), executor="failing")
+    learn_background(running)
+    message = send_and_wait(running, render([SMALL_BOX], frame_id=1))
+    assert len(message["poses"]) == 1
+    error = running.errors.next(where=lambda m: m["frame_id"] == 1)
+    assert error["kind"] == "executor_failed" and error["stage"] == "executor"
+    assert "gripper unplugged" in error["message"]
+    status = running.status.next(where=lambda s: s["frames_processed"] >= 2)
+    assert status["errors"] == 1
