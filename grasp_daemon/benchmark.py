@@ -163,12 +163,13 @@ class Benchmark:
                         break
                     for result in executed.executions:  # one, unless max_attempts_per_frame says more
                         target = targets[result.pose.grasp_key()]
+                        if result.success and result.object_name in scene.object_names:
+                            target = result.object_name  # the simulator knows what it lifted
                         outcome.attempts.append(result)
                         tries[target] += 1
                         outcome.first_attempt.setdefault(target, result.success)
                         if result.success:
-                            # The simulator knows what it lifted; trust it over the segment's majority label.
-                            scene.remove_object(result.object_name if result.object_name in scene.object_names else target)
+                            scene.remove_object(target)
                 outcome.cleared = not scene.object_names
             finally:
                 pipeline.close()

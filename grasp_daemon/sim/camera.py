@@ -28,6 +28,8 @@ from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, Fra
 
 log = logging.getLogger(__name__)
 
+_MORE_ATTEMPTS_S = 0.3  # quiet time after a failed attempt before the frame counts as answered
+
 _MAX_DEPTH_MM = np.iinfo(np.uint16).max
 
 
@@ -88,7 +90,7 @@ class _ClearingListener:
         self.removals: queue.SimpleQueue[str] = queue.SimpleQueue()
         self._answered = threading.Condition()
         self._poses: dict[int, int] = {}  # frame id -> poses published
-        self._executed: set[int] = set()  # frame ids with an execution result
+        self._executed: dict[int, bool] = {}  # frame id -> whether one of its attempts lifted
 
     def on_grasps(self, sample: zenoh.Sample) -> None:
         try:
@@ -109,7 +111,8 @@ class _ClearingListener:
         if result.success and result.object_name:
             self.removals.put(result.object_name)
         with self._answered:
-            self._executed.add(result.pose.frame_id)
+            frame_id = result.pose.frame_id
+            self._executed[frame_id] = self._executed.get(frame_id, False) or result.success
             self._answered.notify_all()
 
     def wait_for_answer(self, frame_id: int, grasps_timeout_s: float, execution_timeout_s: float) -> bool:
@@ -121,7 +124,13 @@ class _ClearingListener:
                 return True
             if self._poses[frame_id] == 0:
                 return True
-            return self._answered.wait_for(lambda: frame_id in self._executed, execution_timeout_s)
+            if not self._answered.wait_for(lambda: frame_id in self._executed, execution_timeout_s):
+                return False
+            # An executor may try several poses per frame: the lift may follow a failure.
+            # Go on at a lift, or once no further attempt has come for a moment.
+            while not self._executed[frame_id] and self._answered.wait(_MORE_ATTEMPTS_S):
+                pass
+            return True
 
 
 def run_sim_camera(
