@@ -27,7 +27,7 @@ from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene, parse_object_spec
-from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult
+from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, StageLatency
 
 LATENCY_STAGES = ("background", "segmentation", "detector", "filter", "executor", "total")
 
@@ -186,13 +186,9 @@ class Benchmark:
         if never_tried:
             failures["no_grasp"] += never_tried
         latency = {
-            name: LatencySummary(
-                p50=round(float(np.percentile(values, 50)), 2),
-                p95=round(float(np.percentile(values, 95)), 2),
-                max=round(float(np.max(values)), 2),
-            )
+            name: LatencySummary(p50=summary.p50_ms, p95=summary.p95_ms, max=summary.max_ms)
             for name in LATENCY_STAGES
-            if (values := self.latency.get(name))
+            if (values := self.latency.get(name)) and (summary := StageLatency.of(values))
         }
         return BenchmarkReport(
             detector=self.config.detector,

@@ -1,6 +1,6 @@
 """The daemon's YAML config: its pydantic model, loading, and errors that name file and field.
 
-One line selects each stage (``detector: haf``); each stage's parameters live
+One line selects each stage (``detector: pca``); each stage's parameters live
 under ``params.<kind>.<name>`` so swapping the detector touches one line and
 keeps every detector's settings.
 """

@@ -17,7 +17,6 @@ from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pluggy
 import zenoh
 
@@ -81,15 +80,8 @@ class LatencyStats:
 
     def summary(self) -> dict[str, StageLatency]:
         with self._lock:
-            snapshot = {name: np.asarray(values) for name, values in self._samples.items() if values}
-        return {
-            name: StageLatency(
-                p50_ms=round(float(np.percentile(values, 50)), 3),
-                p95_ms=round(float(np.percentile(values, 95)), 3),
-                max_ms=round(float(values.max()), 3),
-            )
-            for name, values in snapshot.items()
-        }
+            snapshot = {name: list(values) for name, values in self._samples.items() if values}
+        return {name: StageLatency.of(values) for name, values in snapshot.items()}
 
 
 class Daemon:

@@ -61,7 +61,14 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from grasp_daemon import cornell
 from grasp_daemon.benchmark import scene_seeds
-from grasp_daemon.geometry import angle_from_vertical, backproject, project, transform_points
+from grasp_daemon.geometry import (
+    angle_from_vertical,
+    backproject,
+    estimate_normals,
+    perpendicular_basis,
+    project,
+    transform_points,
+)
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, parse_object_spec
 from grasp_daemon.types import ExecutionReason
 
@@ -161,13 +168,6 @@ class Candidates:
     width_mode: np.ndarray  # (G,) int8 index into WIDTH_MODES
 
 
-def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    first = helper - axis * float(helper @ axis)
-    first /= np.linalg.norm(first)
-    return first, np.cross(axis, first)
-
-
 def sample_candidates(
     rng: np.random.Generator,
     points: np.ndarray,
@@ -191,7 +191,7 @@ def sample_candidates(
             tilt = math.radians(rng.uniform(params.min_tilt_deg, params.max_tilt_deg))
         azimuth = rng.uniform(0.0, 2 * math.pi)
         approach = np.array([math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)])
-        across_1, across_2 = _perpendicular_basis(approach)
+        across_1, across_2 = perpendicular_basis(approach)
 
         # Position: an anchor, the surface entry along the approach, then the depth.
         draw = rng.random()
@@ -335,17 +335,6 @@ class SceneSummary:
     grasp_cpu_time_s: float = 0.0
 
 
-def _normals(points: np.ndarray, camera_position: np.ndarray) -> np.ndarray:
-    import open3d as o3d
-
-    if len(points) == 0:
-        return np.zeros((0, 3))
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=NORMAL_RADIUS, max_nn=NORMAL_MAX_NEIGHBOURS))
-    cloud.orient_normals_towards_camera_location(camera_position)
-    return np.asarray(cloud.normals, dtype=np.float64)
-
-
 def _object_record(obj) -> dict[str, Any]:
     return {
         "name": obj.name,
@@ -395,7 +384,7 @@ def generate_scene(number: int, scene_seed: int, spec: DatasetSpec, out: Path) -
             mask = (rendering.labels == index) & (rendering.depth > 0)
             camera_points, pixels = backproject(rendering.depth, intrinsics, mask)
             points = transform_points(camera_to_base, camera_points)
-            normals = _normals(points, camera_position)
+            normals = estimate_normals(points, camera_position, NORMAL_RADIUS, NORMAL_MAX_NEIGHBOURS)
             clouds["cloud_points"].append(points)
             clouds["cloud_normals"].append(normals)
             clouds["cloud_pixels"].append(pixels)

@@ -43,6 +43,26 @@ def unit(vector: np.ndarray) -> np.ndarray:
     return vector / norm
 
 
+def perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors that make ``(first, second, axis)`` a right-handed orthonormal frame."""
+    axis = unit(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    first = unit(helper - axis * float(helper @ axis))
+    return first, np.cross(axis, first)
+
+
+def estimate_normals(points: np.ndarray, camera_position: np.ndarray, radius: float, max_neighbours: int = 30) -> np.ndarray:
+    """Unit normals of a cloud (open3d, hybrid radius/k search), turned towards the camera."""
+    import open3d as o3d  # heavy: only where clouds are processed
+
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_neighbours))
+    cloud.orient_normals_towards_camera_location(camera_position)
+    return np.asarray(cloud.normals, dtype=np.float64)
+
+
 def orthonormal_axes(approach: np.ndarray, closing_axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit approach, and the closing axis made perpendicular to it (Gram-Schmidt)."""
     approach = unit(approach)

@@ -23,8 +23,8 @@ third-party package adds its module to the ``grasp_daemon`` entry-point group::
     [project.entry-points.grasp_daemon]
     mine = "my_package.my_plugin"
 
-and ``grasp-daemon plugins`` lists it.  Then ``detector: {name: mine}`` in the
-config selects it.
+and ``grasp-daemon plugins`` lists it.  Then ``detector: mine`` in the config
+selects it, and ``params.detector.mine`` holds its parameters.
 """
 
 from __future__ import annotations

@@ -24,7 +24,6 @@ from grasp_daemon.types import DEPTH_DTYPES, FrameHeader, Frame
 MAGIC = b"GDF1"
 PREFIX = struct.Struct("<4sI")
 FRAME_ENCODING = "application/x-grasp-daemon-rgbd"
-JSON_ENCODING = "application/json"
 MAX_HEADER_BYTES = 1 << 20
 # Below this share of measured pixels a frame carries no usable geometry.
 DEFAULT_MIN_VALID_DEPTH = 0.05

@@ -56,9 +56,6 @@ class Intrinsics(_Strict):
     cx: float
     cy: float
 
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
 
 class SceneObject(_Strict):
     """One object of a simulated scene, as the simulator placed it."""
@@ -155,12 +152,19 @@ class ForegroundMask:
 class TablePlane:
     """Plane ``normal · p + offset = 0`` in the base frame, normal pointing up (towards the camera)."""
 
-    normal: np.ndarray  # (3,)
+    normal: np.ndarray  # (3,) unit
     offset: float
     hull: np.ndarray  # (K, 2) convex hull of the table points, in plane coordinates (base x, y)
 
     def height_of(self, points: np.ndarray) -> np.ndarray:
         return points @ self.normal + self.offset
+
+    def z_at(self, xy) -> float:
+        """z of the plane above the base-frame point ``xy``."""
+        nx, ny, nz = self.normal
+        if abs(nz) < 1e-6:
+            raise ValueError("the table plane is vertical")
+        return float(-(nx * xy[0] + ny * xy[1] + self.offset) / nz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -327,7 +331,6 @@ ExecutionReason = Literal[
     "closed_on_nothing",
     "slipped_during_lift",
     "out_of_reach",
-    "no_grasp",
 ]
 
 
@@ -348,6 +351,15 @@ class StageLatency(_Strict):
     p50_ms: float
     p95_ms: float
     max_ms: float
+
+    @classmethod
+    def of(cls, values_ms) -> "StageLatency":
+        values = np.asarray(values_ms, dtype=np.float64)
+        return cls(
+            p50_ms=round(float(np.percentile(values, 50)), 3),
+            p95_ms=round(float(np.percentile(values, 95)), 3),
+            max_ms=round(float(values.max()), 3),
+        )
 
 
 class DaemonStatus(_Strict):

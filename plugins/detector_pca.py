@@ -100,9 +100,7 @@ class PcaDetector(Detector):
         """Height of the table under the segment's centroid; its lowest point without a table."""
         if table is None or abs(table.normal[2]) < 1e-6:
             return float(segment.points[:, 2].min())
-        nx, ny, nz = table.normal
-        x, y, _ = segment.centroid
-        return float(-(nx * x + ny * y + table.offset) / nz)
+        return table.z_at(segment.centroid)
 
 
 @hookimpl

@@ -17,7 +17,7 @@ import numpy as np
 import open3d as o3d
 from pydantic import Field, model_validator
 
-from grasp_daemon.geometry import backproject, transform_points
+from grasp_daemon.geometry import backproject, estimate_normals, transform_points
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.stages import Segmenter, StageParams, StageSpec
 from grasp_daemon.types import ForegroundMask, Frame, SceneCloud, Segment, Segmentation, TablePlane
@@ -80,7 +80,7 @@ class TabletopSegmenter(Segmenter):
         scene_points = points[representatives]
         scene = SceneCloud(
             points=scene_points,
-            normals=self._normals(scene_points, camera_position),
+            normals=estimate_normals(scene_points, camera_position, self.params.normal_radius, NORMAL_MAX_NEIGHBOURS),
             pixels=pixels[representatives],
         )
         table = self._find_table(scene_points)
@@ -106,7 +106,7 @@ class TabletopSegmenter(Segmenter):
                 Segment(
                     segment_id=segment_id,
                     points=points[indices],
-                    normals=self._normals(points[indices], camera_position),
+                    normals=estimate_normals(points[indices], camera_position, self.params.normal_radius, NORMAL_MAX_NEIGHBOURS),
                     colors=frame.color[segment_pixels[:, 1], segment_pixels[:, 0]],
                     pixels=segment_pixels,
                     mask=mask,
@@ -162,14 +162,6 @@ class TabletopSegmenter(Segmenter):
         # Stable sort: equal sizes keep DBSCAN's order, which is deterministic for a given cloud.
         kept_labels = [label for label in np.argsort(-sizes, kind="stable") if sizes[label] >= self.params.th_points]
         return [clustered[point_labels[clustered] == label] for label in kept_labels]
-
-    def _normals(self, points: np.ndarray, camera_position: np.ndarray) -> np.ndarray:
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-        cloud.estimate_normals(
-            o3d.geometry.KDTreeSearchParamHybrid(radius=self.params.normal_radius, max_nn=NORMAL_MAX_NEIGHBOURS)
-        )
-        cloud.orient_normals_towards_camera_location(camera_position)
-        return np.asarray(cloud.normals)
 
 
 def _empty_scene() -> SceneCloud:

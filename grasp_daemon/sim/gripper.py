@@ -62,7 +62,7 @@ import pybullet
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import ConvexHull, QhullError
 
-from grasp_daemon.geometry import gripper_rotation, quaternion_from_matrix, unit
+from grasp_daemon.geometry import gripper_rotation, perpendicular_basis, quaternion_from_matrix, unit
 from grasp_daemon.sim.scene import PYBULLET_DATA, TABLE_HEIGHT, load_scene_objects, load_table
 from grasp_daemon.types import (
     ExecutionReason,
@@ -320,7 +320,7 @@ class GraspSimulator:
         self._table_id = self._make_table_box(normal, table)
         hull_xy = np.asarray(table.hull, dtype=np.float64)
         centre_xy = hull_xy.mean(axis=0) if len(hull_xy) else np.zeros(2)
-        self._table_height = float(_plane_height(normal, table.offset, centre_xy))
+        self._table_height = table.z_at(centre_xy)
         sim = self.params.simulation
         for segment in segments:
             body = self._make_segment_body(segment, normal, table.offset, sim)
@@ -339,8 +339,8 @@ class GraspSimulator:
             low, high = np.array([-0.5, -1.0]), np.array([1.5, 1.0])
         centre_xy = (low + high) / 2
         half = [(high[0] - low[0]) / 2, (high[1] - low[1]) / 2, thickness / 2]
-        top = np.array([centre_xy[0], centre_xy[1], _plane_height(normal, table.offset, centre_xy)])
-        rotation = _rotation_taking_z_to(normal)
+        top = np.array([centre_xy[0], centre_xy[1], table.z_at(centre_xy)])
+        rotation = np.column_stack([*perpendicular_basis(normal), normal])
         shape = self._call(pybullet.createCollisionShape, pybullet.GEOM_BOX, halfExtents=half)
         centre = top - normal * thickness / 2
         return self._call(
@@ -733,17 +733,3 @@ class _GraspRun:
         self.final_opening = self._opening_now()
         self.lift_height = float(self._position(name)[2] - start[2])
         return "slipped_during_lift", name, f"lost contact {when}, {self.lift_height * 100:.1f} cm up"
-
-
-def _plane_height(normal: np.ndarray, offset: float, xy: np.ndarray) -> float:
-    """z of the plane ``normal · p + offset = 0`` above ``xy``."""
-    if abs(normal[2]) < 1e-6:
-        raise ValueError("the table plane is vertical")
-    return float(-(normal[0] * xy[0] + normal[1] * xy[1] + offset) / normal[2])
-
-
-def _rotation_taking_z_to(normal: np.ndarray) -> np.ndarray:
-    z = unit(normal)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = unit(helper - z * float(helper @ z))
-    return np.column_stack([x, np.cross(z, x), z])

@@ -11,7 +11,7 @@ up (the top box of the URDF is centred at z = 0.6 and 0.05 m thick).
 Object SPEC strings (``parse_object_spec``) name pybullet_data URDFs:
 ``random:0-399`` (``random_urdfs/NNN/NNN.urdf``), ``random:17``, or paths such
 as ``objects/mug.urdf``, joined with commas.  Tune and study results only on
-``TUNING_OBJECTS``; ``HELD_OUT_OBJECTS`` are kept for the final evaluation.
+``random:0-399``; every other object is kept for the final evaluation.
 """
 
 from __future__ import annotations
@@ -39,8 +39,6 @@ TABLE_CENTER_XY = (0.55, 0.0)
 TABLE_HALF_EXTENT_XY = (0.5, 0.75)  # after the 90° turn: 1.0 m deep (x), 1.5 m wide (y)
 
 RANDOM_URDF_COUNT = 1000
-TUNING_OBJECTS = "random:0-399"
-HELD_OUT_OBJECTS = "random:400-999"
 # random_urdfs 000-399 measure ~0.04 x 0.10 x 0.13 m (thin ones) or ~0.10 x 0.10 x 0.13 m;
 # at 0.7 their middle dimension (~0.098 m) becomes ~0.069 m, inside an 8 cm gripper.
 DEFAULT_GLOBAL_SCALING = 0.7
