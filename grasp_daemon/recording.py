@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from grasp_daemon.config import ZenohSettings
 from grasp_daemon.protocol import FRAME_ENCODING, FrameError, decode_header
-from grasp_daemon.transport import close_after_sending, open_session, wait_for_subscriber
+from grasp_daemon.transport import close_after_sending, declare_frame_publisher, open_session, wait_for_subscriber
 
 PROFILE = "grasp-daemon"
 log = logging.getLogger(__name__)
@@ -118,7 +118,7 @@ def replay(
     published = 0
     session = open_session(settings)
     try:
-        publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+        publisher = declare_frame_publisher(session, key)
         wait_for_subscriber(publisher, wait_for_subscriber_s, stop)
         with tqdm(total=len(recorded) * loops, unit="frame", desc=f"replaying {path.name}", disable=not progress) as bar:
             for _ in range(loops):

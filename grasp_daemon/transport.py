@@ -10,6 +10,7 @@ import time
 import zenoh
 
 from grasp_daemon.config import ZenohSettings
+from grasp_daemon.protocol import FRAME_ENCODING
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,15 @@ def close_after_sending(session: zenoh.Session) -> None:
     """Close a session that has just published, giving its queued samples time to leave."""
     time.sleep(CLOSE_LINGER_S)
     session.close()
+
+
+def declare_frame_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher for RGB-D frames.  Zenoh's default congestion control drops a sample whose
+    fragments don't fit the transmission queue at once, which large frames hit under load;
+    blocking instead is safe because the daemon's subscriber only swaps a reference."""
+    return session.declare_publisher(
+        key, encoding=zenoh.Encoding(FRAME_ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
+    )
 
 
 def wait_for_subscriber(publisher: zenoh.Publisher, timeout_s: float, stop: threading.Event) -> bool:

@@ -16,7 +16,7 @@ import zenoh
 from grasp_daemon.config import ZenohSettings, load_and_resolve
 from grasp_daemon.daemon import Daemon
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
-from grasp_daemon.transport import open_session, wait_for_subscriber
+from grasp_daemon.transport import declare_frame_publisher, open_session, wait_for_subscriber
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "config" / "default.yaml"
@@ -73,7 +73,7 @@ class RunningDaemon:
         self.errors = Collector(self.session, keys.errors)
         self.status = Collector(self.session, keys.status)
         self.executions = Collector(self.session, keys.executions)
-        self.publisher = self.session.declare_publisher(keys.frames)
+        self.publisher = declare_frame_publisher(self.session, keys.frames)
         # Frames put before the daemon's subscriber is matched would be lost.
         assert wait_for_subscriber(self.publisher, 10, threading.Event()), "daemon never became reachable"
         self._wait_for_our_subscribers()

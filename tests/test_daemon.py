@@ -152,14 +152,14 @@ def test_minimal_publisher_from_protocol_doc_is_answered(start_daemon, tmp_path)
 
 def test_camera_link_lost_and_back_daemon_goes_on(start_daemon):
     from grasp_daemon.config import ZenohSettings
-    from grasp_daemon.transport import open_session, wait_for_subscriber
+    from grasp_daemon.transport import declare_frame_publisher, open_session, wait_for_subscriber
     import threading
 
     running = start_daemon()
     learn_background(running)
     for frame_id in (1, 2):  # each camera session connects, sends one frame and vanishes
         camera = open_session(ZenohSettings(connect=[running.endpoint]))
-        publisher = camera.declare_publisher(running.daemon.keys.frames)
+        publisher = declare_frame_publisher(camera, running.daemon.keys.frames)
         assert wait_for_subscriber(publisher, 10, threading.Event())
         publisher.put(payload_of(render([SMALL_BOX], frame_id=frame_id)))
         assert len(running.grasps.next(where=lambda m: m["frame_id"] == frame_id)["poses"]) == 1

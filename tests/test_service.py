@@ -16,7 +16,7 @@ import yaml
 
 from conftest import Collector, free_port, write_config
 from grasp_daemon.config import ZenohSettings
-from grasp_daemon.transport import open_session
+from grasp_daemon.transport import declare_frame_publisher, open_session
 from synthetic import SMALL_BOX, TALL_BOX, render
 from test_daemon import payload_of
 
@@ -115,7 +115,7 @@ def test_service_lifecycle_notify_reload_swap_and_sigterm(tmp_path, third_party_
         notify.wait_for("WATCHDOG=1", timeout=5)  # pinged from the processing loop
         grasps = Collector(session, "grasp_daemon/grasps")
         errors = Collector(session, "grasp_daemon/errors")
-        publisher = session.declare_publisher("camera/rgbd")
+        publisher = declare_frame_publisher(session, "camera/rgbd")
 
         def poses_for(frame) -> dict:
             deadline = time.monotonic() + 20

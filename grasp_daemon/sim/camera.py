@@ -21,9 +21,9 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from grasp_daemon.config import ZenohSettings
-from grasp_daemon.protocol import FRAME_ENCODING, encode_frame
+from grasp_daemon.protocol import encode_frame
 from grasp_daemon.sim.scene import Rendering, SceneSpec, TabletopScene
-from grasp_daemon.transport import close_after_sending, open_session, wait_for_subscriber
+from grasp_daemon.transport import close_after_sending, declare_frame_publisher, open_session, wait_for_subscriber
 from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, GraspMessage, SceneDescription
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,7 @@ def run_sim_camera(
         bar = tqdm(total=total, unit="frame", desc=f"sim-camera {key}", disable=not progress)
         started = time.monotonic()
         try:
-            publisher = session.declare_publisher(key, encoding=zenoh.Encoding(FRAME_ENCODING))
+            publisher = declare_frame_publisher(session, key)
             if clearing is not None:
                 session.declare_subscriber(grasps_key, clearing.on_grasps)
                 session.declare_subscriber(clear_key, clearing.on_execution)
