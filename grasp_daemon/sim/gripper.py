@@ -63,6 +63,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import ConvexHull, QhullError
 
 from grasp_daemon.geometry import gripper_rotation, perpendicular_basis, quaternion_from_matrix, unit
+from grasp_daemon.sim.client import GRAVITY, PybulletClient
 from grasp_daemon.sim.scene import PYBULLET_DATA, TABLE_HEIGHT, load_scene_objects, load_table
 from grasp_daemon.types import (
     ExecutionReason,
@@ -82,7 +83,6 @@ PANDA_HAND_MASS = 0.81  # kg, panda.urdf
 _PANDA_MESH_ORIENTATION = (0.0, 0.0, -math.sqrt(0.5), math.sqrt(0.5))
 PANDA_PALM_Z = 0.066  # m, the finger side of hand.obj (its largest z) in the hand frame
 
-_GRAVITY = -9.81
 _PARK_POSITION = (0.0, 0.0, 3.0)  # where the hand waits between grasps, far from everything
 _LEFT, _RIGHT = 0, 1  # finger link indices
 _FINGER_LINKS = (_LEFT, _RIGHT)
@@ -193,7 +193,7 @@ class _WorldObject:
     scale: float
 
 
-class GraspSimulator:
+class GraspSimulator(PybulletClient):
     """A world to grasp in, with a hand.  Load a world, then ``execute`` poses::
 
         sim = GraspSimulator(params)             # or GraspSimulator.from_scene_description(...)
@@ -206,8 +206,8 @@ class GraspSimulator:
     """
 
     def __init__(self, params: GraspSimParams | None = None):
+        super().__init__()
         self.params = params or GraspSimParams()
-        self._client = pybullet.connect(pybullet.DIRECT)
         self._objects: dict[str, _WorldObject] = {}
         self._world: World | None = None
         self._description: SceneDescription | None = None
@@ -242,15 +242,12 @@ class GraspSimulator:
             raise
         return simulator
 
-    def _call(self, function, *args, **kwargs):
-        return function(*args, **kwargs, physicsClientId=self._client)
-
     def _reset_world(self) -> None:
         if self._client < 0:
             raise RuntimeError("the grasp simulator is closed")
         self._call(pybullet.resetSimulation)
         sim = self.params.simulation
-        self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
+        self._call(pybullet.setGravity, 0.0, 0.0, GRAVITY)
         self._call(pybullet.setTimeStep, sim.time_step)
         self._call(
             pybullet.setPhysicsEngineParameter,
@@ -540,18 +537,6 @@ class GraspSimulator:
             detail=detail,
         )
 
-    # -- lifetime ----------------------------------------------------------------------
-
-    def close(self) -> None:
-        if self._client >= 0:
-            pybullet.disconnect(physicsClientId=self._client)
-            self._client = -1
-
-    def __enter__(self) -> "GraspSimulator":
-        return self
-
-    def __exit__(self, *_exc) -> None:
-        self.close()
 
 
 class _GraspRun:

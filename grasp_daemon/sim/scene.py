@@ -28,6 +28,7 @@ import pybullet
 import pybullet_data
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from grasp_daemon.sim.client import GRAVITY, PybulletClient
 from grasp_daemon.types import Intrinsics, SceneDescription, SceneObject
 
 log = logging.getLogger(__name__)
@@ -43,7 +44,6 @@ RANDOM_URDF_COUNT = 1000
 # at 0.7 their middle dimension (~0.098 m) becomes ~0.069 m, inside an 8 cm gripper.
 DEFAULT_GLOBAL_SCALING = 0.7
 
-_GRAVITY = -9.81
 _TIME_STEP = 1.0 / 240.0
 _DROP_GAP = 0.01  # m between an object's lowest point and the table when it is let go
 _MAX_SETTLE_STEPS = 480  # 2 s of simulated time
@@ -225,7 +225,7 @@ def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
 
-class TabletopScene:
+class TabletopScene(PybulletClient):
     """The table, the objects of a ``SceneSpec`` at rest on it, and the spec's camera.
 
     Construction drops the objects and simulates until they rest; afterwards the
@@ -234,8 +234,8 @@ class TabletopScene:
     """
 
     def __init__(self, spec: SceneSpec):
+        super().__init__()
         self.spec = spec
-        self._client = pybullet.connect(pybullet.DIRECT)
         self._bodies: list[_Body] = []
         try:
             self._build()
@@ -243,12 +243,9 @@ class TabletopScene:
             self.close()
             raise
 
-    def _call(self, function, *args, **kwargs):
-        return function(*args, **kwargs, physicsClientId=self._client)
-
     def _build(self) -> None:
         self._call(pybullet.setAdditionalSearchPath, str(PYBULLET_DATA))
-        self._call(pybullet.setGravity, 0.0, 0.0, _GRAVITY)
+        self._call(pybullet.setGravity, 0.0, 0.0, GRAVITY)
         self._call(pybullet.setTimeStep, _TIME_STEP)
         camera = self.spec.camera
         self._view_matrix = self._call(pybullet.computeViewMatrix, camera.eye, camera.target, camera.up)
@@ -258,10 +255,7 @@ class TabletopScene:
         # OpenGL view matrix maps base -> GL camera (x right, y up, z backward); flip y, z for OpenCV.
         gl_camera_to_base = np.linalg.inv(np.asarray(self._view_matrix, dtype=np.float64).reshape(4, 4).T)
         self._camera_to_base = gl_camera_to_base @ np.diag([1.0, -1.0, -1.0, 1.0])
-        # Turned 90° so the long side runs left-right in front of the robot.
-        self._table_id = self._call(
-            pybullet.loadURDF, TABLE_URDF, [*TABLE_CENTER_XY, 0.0], _yaw_quaternion(math.pi / 2), useFixedBase=True
-        )
+        self._table_id = load_table(self._client)
         self._background = self._render([])
         self._drop_objects(np.random.default_rng([self.spec.seed, 0]))
 
@@ -410,18 +404,6 @@ class TabletopScene:
             object_names=tuple(body.name for body in bodies),
         )
 
-    # -- lifetime ----------------------------------------------------------------------
-
-    def close(self) -> None:
-        if self._client >= 0:
-            pybullet.disconnect(physicsClientId=self._client)
-            self._client = -1
-
-    def __enter__(self) -> "TabletopScene":
-        return self
-
-    def __exit__(self, *_exc) -> None:
-        self.close()
 
 
 
@@ -434,7 +416,10 @@ def _urdf_path(urdf: str) -> str:
 
 
 def load_table(client: int) -> int:
-    """Load the table into a PyBullet client exactly where ``TabletopScene`` puts it; its body id."""
+    """Load the table into a PyBullet client where every scene has it; its body id.
+
+    Turned 90° so the long side runs left-right in front of the robot.
+    """
     return pybullet.loadURDF(
         _urdf_path(TABLE_URDF),
         [*TABLE_CENTER_XY, 0.0],
