@@ -250,6 +250,16 @@ def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene,
     click.echo(report.format())
 
 
+@main.group()
+def train() -> None:
+    """Train a learned stage from labelled data: ``grasp-daemon train NAME --help``."""
+
+
+@main.group()
+def evaluate() -> None:
+    """Evaluate a stage offline: ``grasp-daemon evaluate NAME --help``."""
+
+
 @main.command()
 @click.option("--out", default="docs", show_default=True, type=click.Path(file_okay=False, path_type=Path))
 def schema(out: Path) -> None:
@@ -259,6 +269,15 @@ def schema(out: Path) -> None:
     for path in write_schemas(out):
         click.echo(path)
 
+
+def _add_plugin_commands() -> None:
+    """Plugins add their own subcommands (``train NAME``, ``evaluate NAME``) through a hook."""
+    from grasp_daemon.plugins import make_plugin_manager
+
+    make_plugin_manager().hook.grasp_daemon_register_commands(cli=main)
+
+
+_add_plugin_commands()
 
 if __name__ == "__main__":
     main()

@@ -64,3 +64,18 @@ def grasp_daemon_frame_processed(result: PipelineResult) -> None:
 @hookspec
 def grasp_daemon_error(report: ErrorReport) -> None:
     """Called for every error the daemon reports on its errors key."""
+
+
+@hookspec
+def grasp_daemon_register_commands(cli) -> None:
+    """Add commands to the ``grasp-daemon`` command line (a :class:`click.Group`).
+
+    A detector that learns adds its trainer under the ``train`` group and its
+    evaluation under ``evaluate``, so ``grasp-daemon train NAME`` and
+    ``grasp-daemon evaluate NAME`` work without the core knowing the detector::
+
+        @hookimpl
+        def grasp_daemon_register_commands(cli):
+            @cli.commands["train"].command("mine")
+            def train_mine(): ...
+    """
