@@ -177,6 +177,20 @@ class SceneCloud:
 
 
 @dataclass(frozen=True, eq=False)
+class OrganizedCloud:
+    """The frame's (smoothed) depth image as one base-frame point and normal per pixel.
+
+    Computed once by the segmentation stage (``grasp_daemon/organized.py``) and
+    handed on, so a detector needing a pixel's 3-D point or normal looks it up
+    instead of back-projecting or estimating normals again.
+    """
+
+    points: np.ndarray  # (H, W, 3) float32, base frame; 0 where not valid
+    normals: np.ndarray  # (H, W, 3) float32, unit, facing the camera; 0 where not valid
+    valid: np.ndarray  # (H, W) bool: the pixel has depth
+
+
+@dataclass(frozen=True, eq=False)
 class Segment:
     """One object hypothesis above the table."""
 
@@ -200,6 +214,7 @@ class Segmentation:
     segments: tuple[Segment, ...]
     scene: SceneCloud
     table: TablePlane | None
+    organized: OrganizedCloud | None = None  # every pixel's point and normal, when the segmenter made them
 
 
 @dataclass(frozen=True, eq=False)
