@@ -21,6 +21,8 @@ import numpy as np
 
 from grasp_daemon.types import Intrinsics, OrganizedCloud
 
+HALF_RESOLUTION_WINDOW_PX = 9  # from this window side on, normals are estimated on every second pixel
+
 
 def organized_cloud(
     depth: np.ndarray,
@@ -47,7 +49,17 @@ def organized_cloud(
     # cv2.transform applies a 3x4 affine map to every pixel of a 3-channel image in one pass.
     points = cv2.transform(backproject_image(depth, intrinsics), transform)
     window = _window_px(depth, valid, intrinsics, normal_window)
-    normals = cv2.transform(image_normals(depth, valid, intrinsics, window, max_depth_jump), rotation_only)
+    if window >= HALF_RESOLUTION_WINDOW_PX:
+        # A window this wide smooths away what full resolution adds; a quarter of the pixels
+        # costs a quarter of the time.  Each pixel takes the normal of its 2x2 block.
+        half = image_normals(depth[::2, ::2], valid[::2, ::2], _halved(intrinsics), window // 2 | 1, 2 * max_depth_jump)
+        camera_normals = np.repeat(np.repeat(half, 2, axis=0), 2, axis=1)[: depth.shape[0], : depth.shape[1]]
+        # A block whose sampled pixel has no depth has no normal: its other pixels face the camera.
+        orphans = valid & ~valid[::2, ::2].repeat(2, axis=0).repeat(2, axis=1)[: depth.shape[0], : depth.shape[1]]
+        camera_normals[orphans] = _towards_camera(orphans, intrinsics)
+    else:
+        camera_normals = image_normals(depth, valid, intrinsics, window, max_depth_jump)
+    normals = cv2.transform(np.ascontiguousarray(camera_normals), rotation_only)
     points[~valid] = 0.0
     normals[~valid] = 0.0
     return OrganizedCloud(points=points, normals=normals, valid=valid)
@@ -95,6 +107,18 @@ def image_normals(depth: np.ndarray, valid: np.ndarray, intrinsics: Intrinsics, 
     ny *= inverse_length
     nz *= inverse_length
     return normals
+
+
+def _towards_camera(pixels: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """Unit vectors from the selected pixels' points back to the camera, (N, 3)."""
+    v, u = np.nonzero(pixels)
+    rays = np.column_stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones(len(u))])
+    return (-rays / np.linalg.norm(rays, axis=1, keepdims=True)).astype(np.float32)
+
+
+def _halved(intrinsics: Intrinsics) -> Intrinsics:
+    """Intrinsics of the image made of every second pixel of every second row (pixel 2i -> i)."""
+    return Intrinsics(fx=intrinsics.fx / 2, fy=intrinsics.fy / 2, cx=intrinsics.cx / 2, cy=intrinsics.cy / 2)
 
 
 def _ray_slopes(shape: tuple[int, int], intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,8 @@ from grasp_daemon.stages import StageParams
 from grasp_daemon.types import ForegroundMask, Frame, OrganizedCloud, SceneCloud, TablePlane
 
 RANSAC_SEED = 0  # a fixed seed makes the same frame give the same table, run after run
-RANSAC_SCORING_POINTS = 1500  # hypotheses are scored on this many points, the winner on all
+PLANE_POINTS = 5000  # about this many scene points go into the table search (and its hull)
+RANSAC_SCORING_POINTS = 1500  # hypotheses are scored on this many of them, the winner on all
 REFINEMENTS = 2  # least-squares refits of the plane to its inliers
 
 
@@ -75,7 +76,7 @@ def tabletop_view(frame: Frame, foreground: ForegroundMask, params: TableParams)
     cloud = organized_cloud(foreground.depth, intrinsics, frame.camera_to_base, params.normal_window, params.max_depth_jump)
     stride = _scene_stride(foreground.depth, cloud.valid, intrinsics.fx, params.voxel_size)
     scene = scene_cloud(cloud, stride)
-    table = find_table(scene.points, params)
+    table = find_table(scene.points[:: max(1, len(scene.points) // PLANE_POINTS)], params)
     if table is None:
         return TabletopView(cloud, scene, None, np.zeros(image_shape, dtype=bool))
     return TabletopView(cloud, scene, table, prism(cloud, table, foreground.mask, params.zmin, params.zmax))
@@ -109,7 +110,7 @@ def find_table(points: np.ndarray, params: TableParams) -> TablePlane | None:
             return None
         normal, offset = fit_plane(points[inliers])
         for _ in range(REFINEMENTS):
-            refined = remaining[np.abs(points[remaining] @ normal + offset) < params.ransac_distance]
+            refined = remaining[np.abs(_dot(points[remaining], normal) + offset) < params.ransac_distance]
             if len(refined) < 3:
                 break
             inliers = refined
@@ -136,16 +137,27 @@ def _ransac_inliers(points: np.ndarray, distance: float, iterations: int, rng: n
     normals = normals[usable] / lengths[usable, None]
     offsets = -np.einsum("ij,ij->i", normals, triples[usable, 0])
     sample = points[rng.choice(len(points), size=min(RANSAC_SCORING_POINTS, len(points)), replace=False)]
-    scores = (np.abs(sample @ normals.T + offsets) < distance).sum(axis=0)
+    # (sample, hypothesis) distances as three outer products: no BLAS call (see _dot).
+    signed = sample[:, 0:1] * normals[:, 0] + sample[:, 1:2] * normals[:, 1] + sample[:, 2:3] * normals[:, 2] + offsets
+    scores = (np.abs(signed) < distance).sum(axis=0)
     best = int(np.argmax(scores))  # first of equals: deterministic
-    return np.flatnonzero(np.abs(points @ normals[best] + offsets[best]) < distance)
+    return np.flatnonzero(np.abs(_dot(points, normals[best]) + offsets[best]) < distance)
+
+
+def _dot(points: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """``points @ vector`` without BLAS: OpenBLAS wakes its thread pool even for an (N, 3)
+    product, and on a busy machine the spinning threads cost more CPU than the product."""
+    return points[:, 0] * vector[0] + points[:, 1] * vector[1] + points[:, 2] * vector[2]
 
 
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane as ``(unit normal with z >= 0, offset)`` (RANSAC's own model rests
     on 3 noisy points)."""
     centroid = points.mean(axis=0)
-    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][-1]
+    centred = points - centroid
+    # The normal is the direction of least variance: the 3x3 scatter matrix's first
+    # eigenvector (einsum, not an SVD of the N x 3 points: no BLAS threads, see _dot).
+    normal = np.linalg.eigh(np.einsum("ij,ik->jk", centred, centred))[1][:, 0]
     if normal[2] < 0:
         normal = -normal
     return normal, float(-normal @ centroid)

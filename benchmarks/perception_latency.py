@@ -1,0 +1,86 @@
+"""CPU time of the background and segmentation stages per frame, on one core, and where it goes.
+
+Scenes of random_urdfs 000-399 are rendered first (not timed); then for each
+frame the background model (learnt on the scene's empty table) and each
+segmenter run, timed with ``time.process_time`` (CPU time of the whole
+process: robust to the other jobs of a shared machine, and it counts every
+thread a library might start).  The process is pinned to one core.
+
+    .venv/bin/python benchmarks/perception_latency.py --scenes 20 --segmenter tabletop --profile
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import time
+
+import numpy as np
+
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.protocol import decode_frame
+from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--objects-per-scene", type=int, default=3)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--segmenter", action="append", help="segmentation plugin (repeatable; default tabletop)")
+    parser.add_argument("--repeats", type=int, default=3, help="times each frame is segmented")
+    parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+    stages = registered_stages(make_plugin_manager())
+    camera = CameraSpec(width=args.width, height=args.height)
+    frames = []
+    for seed in range(args.scenes):
+        with TabletopScene(SceneSpec.from_object_spec("random:0-399", args.objects_per_scene, seed, camera=camera)) as scene:
+            background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
+            frames.append((background, decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, None))))
+
+    background_spec = stages[("background", "mog2")].spec
+    background_ms: list[float] = []
+    for name in args.segmenter or ["tabletop"]:
+        spec = stages[("segmentation", name)].spec
+        segmenter = spec.factory(spec.params())
+        segmentation_ms, segments = [], []
+        profiler = cProfile.Profile()
+        for background, frame in frames:
+            model = background_spec.factory(background_spec.params())
+            model.apply(background)
+            started = time.process_time()
+            foreground = model.apply(frame)
+            if len(background_ms) < len(frames):
+                background_ms.append((time.process_time() - started) * 1e3)
+            for _ in range(args.repeats):
+                started = time.process_time()
+                if args.profile:
+                    profiler.enable()
+                segmentation = segmenter.segment(frame, foreground)
+                if args.profile:
+                    profiler.disable()
+                segmentation_ms.append((time.process_time() - started) * 1e3)
+            segments.append(len(segmentation.segments))
+        both = np.asarray(background_ms).repeat(args.repeats) + np.asarray(segmentation_ms)
+        print(f"{name}: {args.scenes} scenes x {args.objects_per_scene} objects, {args.width}x{args.height}, "
+              f"one core, CPU ms p50 / p95: background {np.percentile(background_ms, 50):.1f} / "
+              f"{np.percentile(background_ms, 95):.1f}, segmentation {np.percentile(segmentation_ms, 50):.1f} / "
+              f"{np.percentile(segmentation_ms, 95):.1f}, both {np.percentile(both, 50):.1f} / {np.percentile(both, 95):.1f}; "
+              f"{np.mean(segments):.2f} segments per frame")
+        if args.profile:
+            report = io.StringIO()
+            pstats.Stats(profiler, stream=report).sort_stats("tottime").print_stats(15)
+            print(report.getvalue())
+
+
+if __name__ == "__main__":
+    main()
