@@ -260,6 +260,33 @@ def evaluate() -> None:
     """Evaluate a stage offline: ``grasp-daemon evaluate NAME --help``."""
 
 
+@evaluate.command("segmentation")
+@click.option("--segmenter", "segmenters", multiple=True, default=("tabletop",), show_default=True,
+              help="segmentation plugin to judge (repeat for several; all see the same frames)")
+@click.option("--scenario", default="sparse", show_default=True, type=click.Choice(["sparse", "clutter"]))
+@click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC (tuning objects only)")
+@click.option("--scenes", default=100, show_default=True, type=click.IntRange(1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
+@click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="take the background and segmenter params from this daemon config (default: each plugin's defaults)")
+@click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report here")
+def evaluate_segmentation(segmenters, scenario, object_spec, scenes, seed, width, height, config_path, json_out) -> None:
+    """Judge segmenters against the simulator's true object masks: recall, over/under-segmentation, CPU time."""
+    from grasp_daemon.segmentation_judge import format_report, judge, make_stages
+
+    try:
+        stages, make_background = make_stages(list(segmenters), _config_or_defaults(config_path))
+        report = judge(stages, make_background, scenario, object_spec, scenes, seed, width, height, progress=True)
+    except ValueError as exc:  # an unknown segmenter, a bad object SPEC or bad params
+        raise click.ClickException(str(exc)) from None
+    click.echo(format_report(report))
+    if json_out is not None:
+        json_out.write_text(report.model_dump_json(indent=2) + "\n")
+        click.echo(f"wrote {json_out}", err=True)
+
+
 @main.command()
 @click.option("--out", default="docs", show_default=True, type=click.Path(file_okay=False, path_type=Path))
 def schema(out: Path) -> None:

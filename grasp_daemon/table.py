@@ -46,7 +46,10 @@ class TableParams(StageParams):
         default=0.015, gt=0, description="side of the square window image-space normals are averaged over, m"
     )
     max_depth_jump: float = Field(
-        default=0.01, gt=0, description="depth step between neighbouring pixels that separates two surfaces, m"
+        default=0.01, gt=0, description="depth step between neighbouring pixels that the normals do not smooth over, m"
+    )
+    cluster_tolerance: float = Field(
+        default=0.02, gt=0, description="largest depth step between neighbouring pixels inside one object, m"
     )
 
     @model_validator(mode="after")
