@@ -53,7 +53,7 @@ def main() -> None:
         spec = stages[("segmentation", name)].spec
         segmenter = spec.factory(spec.params())
         segmentation_ms, segments = [], []
-        profiler = cProfile.Profile()
+        profiler = cProfile.Profile(time.process_time)  # CPU time: the shared machine does not inflate it
         for background, frame in frames:
             model = background_spec.factory(background_spec.params())
             model.apply(background)

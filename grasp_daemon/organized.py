@@ -49,17 +49,20 @@ def organized_cloud(
     # cv2.transform applies a 3x4 affine map to every pixel of a 3-channel image in one pass.
     points = cv2.transform(backproject_image(depth, intrinsics), transform)
     window = _window_px(depth, valid, intrinsics, normal_window)
+    height, width = depth.shape
     if window >= HALF_RESOLUTION_WINDOW_PX:
         # A window this wide smooths away what full resolution adds; a quarter of the pixels
         # costs a quarter of the time.  Each pixel takes the normal of its 2x2 block.
         half = image_normals(depth[::2, ::2], valid[::2, ::2], _halved(intrinsics), window // 2 | 1, 2 * max_depth_jump)
-        camera_normals = np.repeat(np.repeat(half, 2, axis=0), 2, axis=1)[: depth.shape[0], : depth.shape[1]]
+        camera_normals = cv2.resize(half, (width, height), interpolation=cv2.INTER_NEAREST)
         # A block whose sampled pixel has no depth has no normal: its other pixels face the camera.
-        orphans = valid & ~valid[::2, ::2].repeat(2, axis=0).repeat(2, axis=1)[: depth.shape[0], : depth.shape[1]]
-        camera_normals[orphans] = _towards_camera(orphans, intrinsics)
+        sampled_valid = cv2.resize(valid[::2, ::2].view(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST)
+        orphans = valid & (sampled_valid == 0)
+        if orphans.any():
+            camera_normals[orphans] = _towards_camera(orphans, intrinsics)
     else:
         camera_normals = image_normals(depth, valid, intrinsics, window, max_depth_jump)
-    normals = cv2.transform(np.ascontiguousarray(camera_normals), rotation_only)
+    normals = cv2.transform(camera_normals, rotation_only)
     points[~valid] = 0.0
     normals[~valid] = 0.0
     return OrganizedCloud(points=points, normals=normals, valid=valid)
