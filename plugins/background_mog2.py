@@ -4,7 +4,9 @@ Paper 000 §4 subtracts a picture of the empty workspace with OpenCV's
 Mixture-of-Gaussians and dilates the result, because the subtraction tends to
 miss parts of the object.  Colour alone misses objects that look like the
 table, so a per-pixel background depth (running mean of the smoothed depth of
-the background frames) votes too: the foreground is the union of both.
+the background frames) votes too: the foreground is the union of both.  The
+colour model works on 2x2 block means by default (``color_downsample``): a
+quarter of the cost, and the dilation covers the coarser outline.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ class Mog2Params(StageParams):
     )
     dilate_px: int = Field(default=7, ge=0, description="radius the foreground is grown by, pixels")
     median_ksize: Literal[1, 3, 5] = Field(default=5, description="median filter of the depth smoothing")
+    color_downsample: Literal[1, 2] = Field(
+        default=2, description="the colour model sees every 2x2 block as one pixel (1: full resolution)"
+    )
 
 
 class Mog2Background(BackgroundModel):
@@ -77,7 +82,11 @@ class Mog2Background(BackgroundModel):
         if self._frames_learned == 0:
             return ForegroundMask(mask=np.ones(shape, dtype=bool), depth=depth, learned=False)
 
-        color_foreground = self._color_model.apply(frame.color, learningRate=0.0) > 0
+        color_foreground = self._color_model.apply(self._color_input(frame.color), learningRate=0.0) > 0
+        if self.params.color_downsample > 1:
+            color_foreground = cv2.resize(
+                color_foreground.view(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST
+            ).view(bool)
         background_missing = self._depth_samples == 0
         depth_foreground = background_missing | (np.abs(depth - self._background_depth) > self.params.depth_threshold_m)
         foreground = (color_foreground | depth_foreground).astype(np.uint8)
@@ -85,11 +94,21 @@ class Mog2Background(BackgroundModel):
             foreground = cv2.dilate(foreground, self._dilation_kernel)
         return ForegroundMask(mask=foreground.astype(bool), depth=depth, learned=True)
 
+    def _color_input(self, color: np.ndarray) -> np.ndarray:
+        """The image the colour model works on.  MOG2 costs ~7 ms per 640x480 frame; on 2x2 block
+        means (which also average out sensor noise) a quarter of that, and the foreground
+        is dilated by ``dilate_px`` afterwards anyway."""
+        factor = self.params.color_downsample
+        if factor == 1:
+            return color
+        height, width = color.shape[:2]
+        return cv2.resize(color, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
+
     def _learn(self, color: np.ndarray, depth: np.ndarray) -> None:
         self._frames_learned += 1
         # Same schedule for colour and depth: a plain mean over the first `history`
         # frames, then an exponential average that forgets older backgrounds.
-        self._color_model.apply(color, learningRate=1.0 / min(self._frames_learned, self.params.history))
+        self._color_model.apply(self._color_input(color), learningRate=1.0 / min(self._frames_learned, self.params.history))
         if self._background_depth is None:
             self._background_depth = np.zeros_like(depth)
             self._depth_samples = np.zeros(depth.shape, dtype=np.int32)
