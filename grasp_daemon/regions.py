@@ -12,6 +12,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 
+def bounding_box(mask: np.ndarray) -> tuple[slice, slice] | None:
+    """The smallest (rows, columns) slices holding every True pixel of ``mask``, or None."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return None
+    columns = np.flatnonzero(mask.any(axis=0))
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(columns[0]), int(columns[-1]) + 1)
+
+
 def connected_regions(depth: np.ndarray, candidates: np.ndarray, max_depth_jump: float) -> np.ndarray:
     """(H, W) int32 labels (0 = none) of the regions of ``candidates`` that no depth step splits.
 

@@ -23,7 +23,8 @@ from grasp_daemon.types import ForegroundMask, Frame, OrganizedCloud, SceneCloud
 
 RANSAC_SEED = 0  # a fixed seed makes the same frame give the same table, run after run
 PLANE_POINTS = 5000  # about this many scene points go into the table search (and its hull)
-RANSAC_SCORING_POINTS = 1500  # hypotheses are scored on this many of them, the winner on all
+RANSAC_SCORING_POINTS = 500  # hypotheses are scored on this many of them ...
+RANSAC_FINALISTS = 5  # ... and the best few on all of them
 REFINEMENTS = 2  # least-squares refits of the plane to its inliers
 
 
@@ -128,8 +129,8 @@ def find_table(points: np.ndarray, params: TableParams) -> TablePlane | None:
 def _ransac_inliers(points: np.ndarray, distance: float, iterations: int, rng: np.random.Generator) -> np.ndarray:
     """Indices of the inliers of the plane with the most inliers among ``iterations`` random ones.
 
-    All hypotheses are scored at once on a random subsample; only the winner is
-    measured against every point.
+    All hypotheses are scored at once on a random subsample; only the best few
+    are measured against every point.
     """
     triples = points[rng.integers(0, len(points), size=(iterations, 3))]
     normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
@@ -143,8 +144,9 @@ def _ransac_inliers(points: np.ndarray, distance: float, iterations: int, rng: n
     # (sample, hypothesis) distances as three outer products: no BLAS call (see _dot).
     signed = sample[:, 0:1] * normals[:, 0] + sample[:, 1:2] * normals[:, 1] + sample[:, 2:3] * normals[:, 2] + offsets
     scores = (np.abs(signed) < distance).sum(axis=0)
-    best = int(np.argmax(scores))  # first of equals: deterministic
-    return np.flatnonzero(np.abs(_dot(points, normals[best]) + offsets[best]) < distance)
+    finalists = np.argsort(-scores, kind="stable")[:RANSAC_FINALISTS]  # stable: deterministic
+    inliers = [np.flatnonzero(np.abs(_dot(points, normals[k]) + offsets[k]) < distance) for k in finalists]
+    return max(inliers, key=len)  # first of equals
 
 
 def _dot(points: np.ndarray, vector: np.ndarray) -> np.ndarray:

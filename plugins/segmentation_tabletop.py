@@ -17,8 +17,10 @@ stay one segment.  ``th_points`` drops small regions as in §3.4.
 
 from __future__ import annotations
 
+import numpy as np
+
 from grasp_daemon.hookspecs import hookimpl
-from grasp_daemon.regions import connected_regions, merge_close_regions
+from grasp_daemon.regions import bounding_box, connected_regions, merge_close_regions
 from grasp_daemon.segments import segments_from_labels
 from grasp_daemon.stages import Segmenter, StageSpec
 from grasp_daemon.table import TableParams, tabletop_view
@@ -45,8 +47,11 @@ class TabletopSegmenter(Segmenter):
         view = tabletop_view(frame, foreground, self.params)
         if view.table is None:
             return Segmentation(segments=(), scene=view.scene, table=None, organized=view.cloud)
-        labels = connected_regions(foreground.depth, view.candidates, self.params.cluster_tolerance)
-        labels = merge_close_regions(labels, view.cloud.points, self.params.cluster_tolerance)
+        labels = np.zeros(view.candidates.shape, dtype=np.int32)
+        box = bounding_box(view.candidates)
+        if box is not None:  # the objects fill a small part of the frame: work on that part only
+            regions = connected_regions(foreground.depth[box], view.candidates[box], self.params.cluster_tolerance)
+            labels[box] = merge_close_regions(regions, view.cloud.points[box], self.params.cluster_tolerance)
         segments = segments_from_labels(labels, view.cloud, frame, self.params.th_points)
         return Segmentation(segments=segments, scene=view.scene, table=view.table, organized=view.cloud)
 

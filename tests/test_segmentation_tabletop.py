@@ -91,7 +91,7 @@ def test_same_frame_same_segments():
 
 def test_a_wall_larger_than_the_table_is_skipped():
     # Looking towards a wall behind the table: the wall is the largest plane in view.
-    frame = render(OBJECTS, camera_target=(0.7, 0.0, 0.8), wall_x=0.9)
+    frame = render(OBJECTS, camera_target=(0.65, 0.0, 0.9), wall_x=0.9)
     everything = ForegroundMask(mask=np.ones(frame.depth.shape, bool), depth=smooth_depth(frame.depth), learned=False)
 
     first_plane_only = TabletopSegmenter(TabletopParams(max_planes=1)).segment(frame, everything)

@@ -1,0 +1,110 @@
+"""Does the daemon keep up with a camera?  Frames at a fixed rate in, answered frames per second out.
+
+A publisher sends pre-rendered sim-camera frames (3 objects, random_urdfs 000-399)
+at ``--rate`` Hz to the real daemon (default config) over loopback Zenoh, for
+``--seconds``.  The daemon keeps only the newest waiting frame, so when it is
+slower than the camera it skips frames instead of building a backlog; this
+prints how many frames it answered per second and the latency (put() to the
+answer's arrival) in the first and the last third of the run: flat means no
+backlog.
+
+    .venv/bin/python benchmarks/daemon_throughput.py --rate 30 --seconds 20 --width 640 --height 480
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+import numpy as np
+
+from grasp_daemon.config import ZenohSettings, load_config, resolve
+from grasp_daemon.daemon import Daemon
+from grasp_daemon.demo import free_tcp_port
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.transport import open_session, wait_for_subscriber
+from grasp_daemon.types import GraspMessage
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rate", type=float, default=30.0, help="camera frames per second")
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--scenes", type=int, default=5, help="distinct scenes cycled through")
+    parser.add_argument("--segmentation", default=None, help="segmentation plugin (default: the config's)")
+    args = parser.parse_args()
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    config = load_config("config/default.yaml")
+    update = {"zenoh": ZenohSettings(listen=[endpoint])}
+    if args.segmentation:
+        update["segmentation"] = args.segmentation
+    config = config.model_copy(update=update)
+    daemon = Daemon(resolve(config, registered_stages(make_plugin_manager()), "config/default.yaml"))
+    thread = threading.Thread(target=daemon.run, kwargs={"install_signal_handlers": False}, daemon=True)
+    thread.start()
+    daemon.wait_ready(30)
+
+    camera = CameraSpec(width=args.width, height=args.height)
+    background, scenes = None, []
+    for seed in range(args.scenes):
+        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera)) as scene:
+            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
+            scenes.append((scene.render(), scene.scene_description()))
+
+    sent_at: dict[int, float] = {}
+    answers: list[tuple[int, float]] = []
+    lock = threading.Lock()
+
+    def on_answer(sample) -> None:
+        arrived = time.perf_counter()
+        message = GraspMessage.model_validate_json(sample.payload.to_bytes())
+        with lock:
+            answers.append((message.frame_id, arrived))
+
+    session = open_session(ZenohSettings(connect=[endpoint]))
+    session.declare_subscriber(config.keys.grasps, on_answer)
+    publisher = session.declare_publisher(config.keys.frames)
+    wait_for_subscriber(publisher, 10, threading.Event())
+    time.sleep(0.5)
+    publisher.put(background)
+    time.sleep(1.0)
+
+    period = 1.0 / args.rate
+    frames = int(args.seconds * args.rate)
+    started = time.perf_counter()
+    for frame_id in range(1, frames + 1):
+        rendering, description = scenes[frame_id % len(scenes)]
+        payload = frame_payload(rendering, frame_id, time.time_ns(), "16UC1", False, description)
+        pause = started + (frame_id - 1) * period - time.perf_counter()
+        if pause > 0:
+            time.sleep(pause)
+        sent_at[frame_id] = time.perf_counter()
+        publisher.put(payload)
+    time.sleep(1.0)  # the last answers
+    elapsed = sent_at[frames] - started + period
+    session.close()
+    daemon.stop()
+    thread.join(10)
+
+    with lock:
+        answered = [(frame_id, arrived - sent_at[frame_id]) for frame_id, arrived in answers if frame_id in sent_at]
+    latencies = np.asarray([latency * 1000 for _, latency in answered])
+    third = max(1, len(latencies) // 3)
+    print(f"{frames} frames {args.width}x{args.height} at {args.rate:g} Hz over {elapsed:.1f} s, "
+          f"segmentation {config.segmentation}, detector {config.detector}")
+    print(f"answered {len(answered)} frames: {len(answered) / elapsed:.1f} per second "
+          f"({frames - len(answered)} skipped by the daemon's newest-frame inbox)")
+    print(f"latency put -> answer p50 {np.percentile(latencies, 50):.1f} ms, p95 {np.percentile(latencies, 95):.1f} ms; "
+          f"first third p50 {np.percentile(latencies[:third], 50):.1f} ms, last third p50 {np.percentile(latencies[-third:], 50):.1f} ms")
+    status = daemon.status()
+    print("in-daemon p50 ms: " + ", ".join(f"{stage} {value.p50_ms:.1f}" for stage, value in status.latency.items()))
+
+
+if __name__ == "__main__":
+    main()
