@@ -1,8 +1,8 @@
 """Does the daemon keep up with a camera?  Frames at a fixed rate in, answered frames per second out.
 
-A publisher sends pre-rendered sim-camera frames (3 objects, random_urdfs 000-399)
-at ``--rate`` Hz to the real daemon (default config) over loopback Zenoh, for
-``--seconds``.  The daemon keeps only the newest waiting frame, so when it is
+A camera process sends pre-rendered sim-camera frames (3 objects, random_urdfs
+000-399) at ``--rate`` Hz to the real daemon (default config, in this process)
+over loopback Zenoh, for ``--seconds``.  The daemon keeps only the newest waiting frame, so when it is
 slower than the camera it skips frames instead of building a backlog; this
 prints how many frames it answered per second and the latency (put() to the
 answer's arrival) in the first and the last third of the run: flat means no
@@ -14,6 +14,8 @@ backlog.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import threading
 import time
 
@@ -27,6 +29,38 @@ from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
 from grasp_daemon.transport import open_session, wait_for_subscriber
 from grasp_daemon.types import GraspMessage
+
+
+def camera(endpoint: str, frames_key: str, args: argparse.Namespace, sent: "multiprocessing.Queue") -> None:
+    """The simulated camera, in its own process as a real one would be: renders the scenes,
+    then publishes at the rate; puts {frame_id: monotonic send time} on ``sent`` at the end."""
+    camera_spec = CameraSpec(width=args.width, height=args.height)
+    background, scenes = None, []
+    for seed in range(args.scenes):
+        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera_spec)) as scene:
+            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
+            scenes.append((scene.render(), scene.scene_description()))
+    session = open_session(ZenohSettings(connect=[endpoint]))
+    publisher = session.declare_publisher(frames_key)
+    wait_for_subscriber(publisher, 10, threading.Event())
+    time.sleep(0.5)
+    publisher.put(background)
+    time.sleep(1.0)
+    period = 1.0 / args.rate
+    frames = int(args.seconds * args.rate)
+    sent_at = {}
+    started = time.monotonic()
+    for frame_id in range(1, frames + 1):
+        rendering, description = scenes[frame_id % len(scenes)]
+        payload = frame_payload(rendering, frame_id, time.time_ns(), "16UC1", False, description)
+        pause = started + (frame_id - 1) * period - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+        sent_at[frame_id] = time.monotonic()
+        publisher.put(payload)
+    time.sleep(1.0)  # the last answers
+    session.close()
+    sent.put(sent_at)
 
 
 def main() -> None:
@@ -50,60 +84,49 @@ def main() -> None:
     thread.start()
     daemon.wait_ready(30)
 
-    camera = CameraSpec(width=args.width, height=args.height)
-    background, scenes = None, []
-    for seed in range(args.scenes):
-        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera)) as scene:
-            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
-            scenes.append((scene.render(), scene.scene_description()))
-
-    sent_at: dict[int, float] = {}
     answers: list[tuple[int, float]] = []
+    answer_cpu: list[float] = []  # this process's CPU time at each answer
     lock = threading.Lock()
 
     def on_answer(sample) -> None:
-        arrived = time.perf_counter()
+        arrived, cpu = time.monotonic(), time.process_time()
         message = GraspMessage.model_validate_json(sample.payload.to_bytes())
         with lock:
             answers.append((message.frame_id, arrived))
+            answer_cpu.append(cpu)
 
     session = open_session(ZenohSettings(connect=[endpoint]))
     session.declare_subscriber(config.keys.grasps, on_answer)
-    publisher = session.declare_publisher(config.keys.frames)
-    wait_for_subscriber(publisher, 10, threading.Event())
-    time.sleep(0.5)
-    publisher.put(background)
-    time.sleep(1.0)
-
-    period = 1.0 / args.rate
-    frames = int(args.seconds * args.rate)
-    started = time.perf_counter()
-    for frame_id in range(1, frames + 1):
-        rendering, description = scenes[frame_id % len(scenes)]
-        payload = frame_payload(rendering, frame_id, time.time_ns(), "16UC1", False, description)
-        pause = started + (frame_id - 1) * period - time.perf_counter()
-        if pause > 0:
-            time.sleep(pause)
-        sent_at[frame_id] = time.perf_counter()
-        publisher.put(payload)
-    time.sleep(1.0)  # the last answers
-    elapsed = sent_at[frames] - started + period
+    context = multiprocessing.get_context("spawn")
+    sent = context.Queue()
+    publisher = context.Process(target=camera, args=(endpoint, config.keys.frames, args, sent))
+    publisher.start()
+    sent_at = sent.get(timeout=600)
+    publisher.join(30)
     session.close()
     daemon.stop()
     thread.join(10)
 
+    frames = len(sent_at)
+    elapsed = max(sent_at.values()) - min(sent_at.values()) + 1.0 / args.rate
     with lock:
         answered = [(frame_id, arrived - sent_at[frame_id]) for frame_id, arrived in answers if frame_id in sent_at]
     latencies = np.asarray([latency * 1000 for _, latency in answered])
     third = max(1, len(latencies) // 3)
+    status = daemon.status()
     print(f"{frames} frames {args.width}x{args.height} at {args.rate:g} Hz over {elapsed:.1f} s, "
-          f"segmentation {config.segmentation}, detector {config.detector}")
+          f"segmentation {config.segmentation}, detector {config.detector}; load average {os.getloadavg()[0]:.1f}")
     print(f"answered {len(answered)} frames: {len(answered) / elapsed:.1f} per second "
           f"({frames - len(answered)} skipped by the daemon's newest-frame inbox)")
     print(f"latency put -> answer p50 {np.percentile(latencies, 50):.1f} ms, p95 {np.percentile(latencies, 95):.1f} ms; "
           f"first third p50 {np.percentile(latencies[:third], 50):.1f} ms, last third p50 {np.percentile(latencies[-third:], 50):.1f} ms")
-    status = daemon.status()
-    print("in-daemon p50 ms: " + ", ".join(f"{stage} {value.p50_ms:.1f}" for stage, value in status.latency.items()))
+    print("in-daemon p50 ms (wall): " + ", ".join(f"{stage} {value.p50_ms:.1f}" for stage, value in status.latency.items()))
+    # CPU of this process (the daemon: receiving every frame, processing the answered ones;
+    # plus the light answer subscriber) between the first and the last object-frame answer.
+    object_answers = [cpu for (frame_id, _), cpu in zip(answers, answer_cpu) if frame_id in sent_at]
+    cpu_per_answer = (object_answers[-1] - object_answers[0]) / max(len(object_answers) - 1, 1) * 1000
+    print(f"daemon CPU per answered frame {cpu_per_answer:.1f} ms (all threads; skipped frames' reception included): "
+          f"one free core would answer about {1000 / cpu_per_answer:.0f} frames/s")
 
 
 if __name__ == "__main__":
