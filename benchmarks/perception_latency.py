@@ -78,7 +78,7 @@ def main() -> None:
               f"{np.mean(segments):.2f} segments per frame")
         if args.profile:
             report = io.StringIO()
-            pstats.Stats(profiler, stream=report).sort_stats("tottime").print_stats(15)
+            pstats.Stats(profiler, stream=report).sort_stats("cumulative").print_stats(r"grasp_daemon|plugins", 20)
             print(report.getvalue())
 
 
