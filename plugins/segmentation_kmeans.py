@@ -150,6 +150,6 @@ def grasp_daemon_register_stages() -> list[StageSpec]:
             name="kmeans",
             params=KmeansParams,
             factory=KmeansSegmenter,
-            summary="paper 002: edge-rich windows split by 2-means on grey level and depth (cheap, for comparison)",
+            summary="paper 002: edge-rich windows split by 2-means on grey level and depth, for comparison",
         )
     ]

@@ -92,3 +92,22 @@ def test_a_new_resolution_resets_the_model(caplog):
 def test_misspelt_params_are_rejected():
     with pytest.raises(ValidationError):
         Mog2Params(dilate=3)
+
+
+@pytest.mark.parametrize("downsample", [1, 2])
+@pytest.mark.parametrize("size", [(320, 240), (321, 239)], ids=["even", "odd"])
+def test_a_flat_patch_of_another_colour_is_found_by_the_colour_model(downsample, size):
+    # Same depth as the table, so only the colour model (on 2x2 blocks by default) can see it.
+    width, height = size
+    model = Mog2Background(Mog2Params(color_downsample=downsample))
+    model.apply(render(background=True, width=width, height=height))
+    frame = render(frame_id=1, seed=1, width=width, height=height)
+    patch = np.zeros(frame.depth.shape, dtype=bool)
+    patch[100:130, 150:190] = True
+    frame.color[patch] = (30, 30, 200)
+
+    foreground = model.apply(frame)
+
+    assert foreground.mask.shape == frame.depth.shape
+    assert foreground.mask[patch].all()
+    assert not foreground.mask[far_from(patch, 10)].any()
