@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from grasp_daemon.regions import bounding_box
 from grasp_daemon.types import Frame, OrganizedCloud, Segment
 
 
@@ -13,19 +14,26 @@ def segments_from_labels(labels: np.ndarray, cloud: OrganizedCloud, frame: Frame
     Segments of equal size keep the order of their labels.  Points and normals
     are the organized cloud's, so nothing is back-projected or estimated again.
     """
-    width = labels.shape[1]
-    flat = labels.ravel()
-    labelled = np.flatnonzero(flat > 0)
-    if len(labelled) == 0:
+    box = bounding_box(labels > 0)
+    if box is None:
         return ()
+    # Work inside the labels' bounding box; pixel indices are then shifted back.
+    top, left = box[0].start, box[1].start
+    cropped = labels[box]
+    width = cropped.shape[1]
+    flat = cropped.ravel()
+    labelled = np.flatnonzero(flat > 0)
     by_label = labelled[np.argsort(flat[labelled], kind="stable")]  # raster order inside each label
     present, starts, sizes = np.unique(flat[by_label], return_index=True, return_counts=True)
     order = [i for i in np.argsort(-sizes, kind="stable") if sizes[i] >= min_pixels]
-    points, normals = cloud.points.reshape(-1, 3), cloud.normals.reshape(-1, 3)
+    points, normals = cloud.points[box].reshape(-1, 3), cloud.normals[box].reshape(-1, 3)
     segments = []
     for segment_id, i in enumerate(order):
         indices = by_label[starts[i] : starts[i] + sizes[i]]
         v, u = np.divmod(indices, width)
+        mask = np.zeros(labels.shape, dtype=bool)
+        mask[box] = cropped == present[i]
+        v, u = v + top, u + left
         segment_pixels = np.column_stack([u, v]).astype(np.int32)
         segments.append(
             Segment(
@@ -34,7 +42,7 @@ def segments_from_labels(labels: np.ndarray, cloud: OrganizedCloud, frame: Frame
                 normals=_unit_rows(normals[indices].astype(np.float64)),
                 colors=frame.color[v, u],
                 pixels=segment_pixels,
-                mask=labels == present[i],
+                mask=mask,
                 bbox=(int(u.min()), int(v.min()), int(u.max()), int(v.max())),
             )
         )

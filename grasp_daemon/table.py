@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from grasp_daemon.organized import organized_cloud
+from grasp_daemon.regions import bounding_box
 from grasp_daemon.stages import StageParams
 from grasp_daemon.types import ForegroundMask, Frame, OrganizedCloud, SceneCloud, TablePlane
 
@@ -170,13 +171,19 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 def prism(cloud: OrganizedCloud, table: TablePlane, foreground: np.ndarray, zmin: float, zmax: float) -> np.ndarray:
     """(H, W) bool: foreground pixels between ``zmin`` and ``zmax`` above the table, inside its hull."""
+    candidates = np.zeros(foreground.shape, dtype=bool)
+    box = bounding_box(foreground & cloud.valid)
+    if box is None:
+        return candidates
+    # Only the part of the image holding foreground: usually a small one.
     plane = np.array([[*table.normal, table.offset]], dtype=np.float32)
-    heights = cv2.transform(cloud.points, plane)  # normal . p + offset, per pixel (one channel)
-    candidates = cloud.valid & foreground & (heights > zmin) & (heights < zmax)
-    v, u = np.nonzero(candidates)
-    xy = cloud.points[v, u, :2].astype(np.float64)
+    heights = cv2.transform(cloud.points[box], plane)  # normal . p + offset, per pixel (one channel)
+    inside = cloud.valid[box] & foreground[box] & (heights > zmin) & (heights < zmax)
+    v, u = np.nonzero(inside)
+    xy = cloud.points[box][v, u, :2].astype(np.float64)
     outside = ~inside_convex_polygon(xy, table.hull)
-    candidates[v[outside], u[outside]] = False
+    inside[v[outside], u[outside]] = False
+    candidates[box] = inside
     return candidates
 
 
