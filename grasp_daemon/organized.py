@@ -160,18 +160,6 @@ def _masked_box_mean(values: np.ndarray, weights: np.ndarray, window_px: int) ->
     return total / np.maximum(count, np.float32(1e-6))
 
 
-def neighbour_gaps(points: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distances between each pixel's point and its right (H, W-1) and lower (H-1, W) neighbour.
-
-    A pair with an invalid pixel is infinitely far apart.
-    """
-    right = np.linalg.norm(points[:, 1:] - points[:, :-1], axis=2)
-    below = np.linalg.norm(points[1:] - points[:-1], axis=2)
-    right[~(valid[:, 1:] & valid[:, :-1])] = np.inf
-    below[~(valid[1:] & valid[:-1])] = np.inf
-    return right, below
-
-
 def _window_px(depth: np.ndarray, valid: np.ndarray, intrinsics: Intrinsics, side: float) -> int:
     """Odd window side in pixels that spans about ``side`` metres at the median depth."""
     sample = depth[::8, ::8][valid[::8, ::8]]

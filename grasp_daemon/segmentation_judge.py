@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import TYPE_CHECKING, Callable, Literal, Sequence
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -150,7 +150,7 @@ def summarise(segmenter: str, scores: list[ObjectScore], latencies_ms: list[floa
     )
 
 
-def make_stages(segmenter_names: list[str], config: "DaemonConfig") -> tuple[dict[str, Segmenter], "callable[[], BackgroundModel]"]:
+def make_stages(segmenter_names: list[str], config: "DaemonConfig") -> tuple[dict[str, Segmenter], Callable[[], BackgroundModel]]:
     """The named segmenters and a factory of fresh background models, with the config's params."""
     from pydantic import ValidationError
 
@@ -176,7 +176,7 @@ def make_stages(segmenter_names: list[str], config: "DaemonConfig") -> tuple[dic
     return segmenters, lambda: background_spec.factory(background_params)
 
 
-def judge(segmenters: dict[str, Segmenter], make_background: "callable[[], BackgroundModel]", scenario: Scenario,
+def judge(segmenters: dict[str, Segmenter], make_background: Callable[[], BackgroundModel], scenario: Scenario,
           object_spec: str, scenes: int, seed: int, width: int, height: int, progress: bool = False) -> JudgeReport:
     """Run every segmenter on the same ``scenes`` frames of a scenario and score them."""
     camera = CameraSpec(width=width, height=height)
