@@ -2,14 +2,23 @@
 PYTHON ?= python3.11
 VENV := .venv
 STAMP := $(VENV)/.installed
+# The core alone (no simulator extra) on another Python: `make test-core CORE_PYTHON=python3.12`.
+CORE_PYTHON ?= python3.12
+CORE_VENV := .venv-core
+CORE_STAMP := $(CORE_VENV)/.installed
 
-.PHONY: demo test setup system-deps clean
+.PHONY: demo test test-core setup system-deps clean
 
 demo: $(STAMP)
 	$(VENV)/bin/grasp-daemon demo
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
+
+# Simulator tests skip themselves there (pybullet is not installed); the wheel test already
+# ran under `make test`, which builds its own Python 3.12 venv.
+test-core: $(CORE_STAMP)
+	$(CORE_VENV)/bin/python -m pytest --ignore=tests/test_install.py
 
 setup: $(STAMP)
 
@@ -28,8 +37,14 @@ system-deps:
 $(STAMP): pyproject.toml | system-deps
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
-	$(VENV)/bin/pip install -q -e '.[test]'
+	$(VENV)/bin/pip install -q -e '.[sim,test]'
 	touch $(STAMP)
 
+$(CORE_STAMP): pyproject.toml | system-deps
+	test -x $(CORE_VENV)/bin/python || $(CORE_PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/pip install -q --upgrade pip
+	$(CORE_VENV)/bin/pip install -q -e '.[test]'
+	touch $(CORE_STAMP)
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(CORE_VENV) build dist *.egg-info

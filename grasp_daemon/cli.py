@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import sys
@@ -10,9 +11,11 @@ from pathlib import Path
 import click
 
 from grasp_daemon.config import ConfigError, DaemonConfig, ZenohSettings, load_and_resolve, load_config
+from grasp_daemon.extras import MissingExtra, missing_extra_message, missing_optional_module, require_simulator
+from grasp_daemon.resources import default_config_path
 from grasp_daemon.transport import TransportError
 
-DEFAULT_CONFIG = "config/default.yaml"
+DEFAULT_CONFIG = str(default_config_path())
 
 
 def _setup_logging(level: str) -> None:
@@ -47,8 +50,25 @@ class _Group(click.Group):
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
-        except (ConfigError, TransportError) as exc:
+        except (ConfigError, TransportError, MissingExtra) as exc:
             raise click.ClickException(str(exc)) from None
+        except ModuleNotFoundError as exc:  # e.g. a plugin's train command that needs the simulator
+            if (module := missing_optional_module(exc)) is None:
+                raise
+            what = " ".join(filter(None, (ctx.command_path, ctx.invoked_subcommand)))
+            raise click.ClickException(missing_extra_message(what, module)) from None
+
+
+def needs_simulator(command):
+    """A command that needs pybullet ends at once with one line naming grasp-daemon[sim] when it
+    is missing, before it opens sessions or writes files."""
+
+    @functools.wraps(command)
+    def guarded(*args, **kwargs):
+        require_simulator(click.get_current_context().command_path)
+        return command(*args, **kwargs)
+
+    return guarded
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -86,11 +106,13 @@ def check_config(path: str) -> None:
 @main.command()
 def plugins() -> None:
     """List every stage plugin installed, built-in or from the grasp_daemon entry-point group."""
-    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages, unavailable_plugins
 
     stages = registered_stages(make_plugin_manager())
     for (kind, name), registered in sorted(stages.items()):
         click.echo(f"{kind:<13} {name:<12} {registered.plugin:<45} {registered.spec.summary}")
+    for plugin in unavailable_plugins():
+        click.echo(f"{'unavailable':<26} {plugin.reason}")
 
 
 @main.command("sim-camera")
@@ -108,6 +130,7 @@ def plugins() -> None:
 @click.option("--background-frames", default=2, show_default=True, type=click.IntRange(0), help="empty-table frames sent first")
 @click.option("--depth-encoding", default="16UC1", show_default=True, type=click.Choice(["16UC1", "32FC1"]))
 @click.option("--clear/--no-clear", default=False, show_default=True, help="remove objects the executor lifted")
+@needs_simulator
 def sim_camera(config_path, connect, listen, key, object_spec, num_objects, seed, width, height, rate_hz, frames,
                background_frames, depth_encoding, clear) -> None:
     """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
@@ -176,6 +199,7 @@ def replay(config_path, connect, listen, path, rate, loops) -> None:
 @click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--executor", default="pybullet", show_default=True, help="executor plugin (publish: only print poses)")
+@needs_simulator
 def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
     """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
     from grasp_daemon.demo import run_demo
@@ -197,6 +221,7 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
 @click.option("--width", default=320, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--height", default=240, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report here")
+@needs_simulator
 def benchmark(detector, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height, json_out) -> None:
     """Clear simulated tables with the real pipeline and the PyBullet gripper; report success and latency."""
     from grasp_daemon.benchmark import Benchmark, format_table, write_report
@@ -232,6 +257,7 @@ def dataset() -> None:
 @click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--overwrite", is_flag=True, help="replace a dataset previously generated in OUT")
+@needs_simulator
 def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene, grasps_per_object, width, height,
                      overwrite) -> None:
     """Sample grasps on simulated scenes, execute each in PyBullet, write Cornell-format and 6-DoF labels."""

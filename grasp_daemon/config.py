@@ -15,7 +15,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
-from grasp_daemon.plugins import RegisteredStage
+from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MIN_VALID_DEPTH
 from grasp_daemon.ros2 import Ros2Settings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
@@ -165,12 +165,13 @@ def _check_stages(
         if (kind, name) in registry:
             stages[kind] = registry[(kind, name)]
         else:
-            problems.append((kind, f"unknown {kind} plugin {name!r} (installed: {installed(kind)})"))
+            problems.append((kind, f"unknown {kind} plugin {name!r} (installed: {installed(kind)}){unavailable_hint(name)}"))
     for kind, by_name in (params if isinstance(params, dict) else {}).items():
         for name, values in (by_name if isinstance(by_name, dict) else {}).items():
             if (kind, name) not in registry:
                 if kind in STAGE_KINDS:
-                    problems.append((f"params.{kind}.{name}", f"no {kind} plugin named {name!r} (installed: {installed(kind)})"))
+                    problems.append((f"params.{kind}.{name}",
+                                     f"no {kind} plugin named {name!r} (installed: {installed(kind)}){unavailable_hint(name)}"))
                 continue
             try:
                 validated = registry[(kind, name)].spec.params.model_validate(values or {})

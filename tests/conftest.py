@@ -15,6 +15,7 @@ import zenoh
 
 from grasp_daemon.config import ZenohSettings, load_and_resolve
 from grasp_daemon.daemon import Daemon
+from grasp_daemon.extras import simulator_available
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.transport import declare_frame_publisher, open_session, wait_for_subscriber
 
@@ -116,3 +117,26 @@ def start_daemon(tmp_path):
         running.close()
         running.daemon.stop()
         thread.join(timeout=10)
+
+
+# Where pybullet is not installed (the core install, e.g. Python 3.12+), simulator tests are
+# skipped with this reason: modules that import the simulator, and tests marked `sim`.
+SIM_SKIP_REASON = "simulator test: pybullet is not installed here (grasp-daemon[sim]; it has no wheel for Python 3.12+)"
+
+
+def pytest_collection_modifyitems(config, items):
+    if simulator_available():
+        return
+    for item in items:
+        if item.get_closest_marker("sim"):
+            item.add_marker(pytest.mark.skip(reason=SIM_SKIP_REASON))
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_make_collect_report(collector):
+    report = yield
+    if (report.failed and isinstance(collector, pytest.Module) and not simulator_available()
+            and "No module named 'pybullet'" in str(report.longrepr)):
+        report.outcome = "skipped"
+        report.longrepr = (str(collector.path), 0, f"Skipped: {SIM_SKIP_REASON}")
+    return report
