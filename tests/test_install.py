@@ -157,8 +157,11 @@ def test_core_installs_without_pybullet_and_lists_the_simulator_plugin_as_unavai
     rows = {tuple(line.split()[:2]) for line in listing.stdout.splitlines()}
     assert {("detector", "pca"), ("executor", "publish"), ("segmentation", "tabletop"), ("background", "mog2")} <= rows
     assert ("executor", "pybullet") not in rows
-    (unavailable,) = [line for line in listing.stdout.splitlines() if line.startswith("unavailable")]
-    assert "grasp_daemon_plugins.executor_pybullet" in unavailable and "grasp-daemon[sim]" in unavailable
+    unavailable = [line for line in listing.stdout.splitlines() if line.startswith("unavailable")]
+    # only the executor that runs grasps in PyBullet may need it: a detector importing
+    # grasp_daemon.sim at module level would be lost on this Python (import it in `train` instead)
+    assert len(unavailable) == 1, unavailable
+    assert "grasp_daemon_plugins.executor_pybullet" in unavailable[0] and "grasp-daemon[sim]" in unavailable[0]
 
 
 def test_packaged_default_config_and_schemas_are_in_the_installed_package(core_venv):
