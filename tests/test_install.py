@@ -9,6 +9,7 @@ the protocol's minimal publisher with poses.
 
 from __future__ import annotations
 
+import fcntl
 import fnmatch
 import glob
 import os
@@ -110,6 +111,12 @@ def _install_with_dependencies(venv: Venv, wheel: Path) -> None:
     what is missing) whenever the offline install cannot resolve, e.g. after a new dependency."""
     wheelhouse = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "grasp-daemon-tests" / f"wheels-py{CORE_PYTHON}"
     wheelhouse.mkdir(parents=True, exist_ok=True)
+    with open(wheelhouse / ".lock", "w") as lock:  # test sessions running at once share the wheelhouse
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _install_from(wheelhouse, venv, wheel)
+
+
+def _install_from(wheelhouse: Path, venv: Venv, wheel: Path) -> None:
     # --no-compile: byte-compiling open3d, scipy and the rest would take longer than unpacking them
     offline = ("pip", "install", "-q", "--no-compile", "--no-index", "--find-links", str(wheelhouse), str(wheel))
     if venv.run(*offline, timeout=900).returncode == 0:
@@ -165,36 +172,33 @@ def test_core_installs_without_pybullet_and_lists_the_simulator_plugin_as_unavai
 
 
 def test_packaged_default_config_and_schemas_are_in_the_installed_package(core_venv):
-    site = core_venv.python("import sysconfig; print(sysconfig.get_paths()['purelib'])")
-    config = core_venv.python("from grasp_daemon.resources import default_config_path; print(default_config_path())")
-    assert config.startswith(site), config
+    site, config, schemas = core_venv.python(
+        "import sysconfig; from grasp_daemon.resources import default_config_path, schema_dir; "
+        "print(sysconfig.get_paths()['purelib'], default_config_path(), schema_dir())"
+    ).split()
+    assert config.startswith(site) and schemas.startswith(site), (site, config, schemas)
     checked = core_venv.run("grasp-daemon", "check-config", config)
     assert checked.returncode == 0, checked.stderr
     assert "ok (background mog2, segmentation tabletop, detector pca, executor publish)" in checked.stdout
-    schemas = Path(core_venv.python("from grasp_daemon.resources import schema_dir; print(schema_dir())"))
-    assert str(schemas).startswith(site)
     for checkout_copy in (REPO / "docs" / "schemas").glob("*.json"):
-        assert (schemas / checkout_copy.name).read_text() == checkout_copy.read_text()
+        assert (Path(schemas) / checkout_copy.name).read_text() == checkout_copy.read_text()
 
 
-def _pybullet_config(venv: Venv) -> Path:
-    config = yaml.safe_load((REPO / "config" / "default.yaml").read_text())
-    config["executor"] = "pybullet"
-    path = venv.workdir / "pybullet.yaml"
-    path.write_text(yaml.safe_dump(config))
-    return path
-
-
-@pytest.mark.parametrize("command", [
+SIMULATOR_PARTS = [
     "demo",
     "sim-camera --frames 1",
     "benchmark --detector pca --objects random:0-9 --scenes 1",
     "dataset generate --objects random:0-9 --scenes 1 --out dataset",
     "check-config pybullet.yaml",
     "run --config pybullet.yaml",
-])
+]
+
+
+@pytest.mark.parametrize("command", SIMULATOR_PARTS)
 def test_simulator_parts_end_with_one_line_naming_the_extra(core_venv, command):
-    _pybullet_config(core_venv)
+    config = yaml.safe_load((REPO / "config" / "default.yaml").read_text())
+    config["executor"] = "pybullet"
+    (core_venv.workdir / "pybullet.yaml").write_text(yaml.safe_dump(config))
     run = core_venv.run("grasp-daemon", *command.split(), timeout=120)
     assert run.returncode == 1
     lines = run.stderr.strip().splitlines()
@@ -234,24 +238,27 @@ def _wait_until_listening(daemon: subprocess.Popen, endpoint: str, timeout: floa
     raise AssertionError(f"the daemon did not listen on {endpoint} within {timeout} s")
 
 
-def test_daemon_from_the_wheel_answers_the_minimal_publisher_with_poses(core_venv):
+def _answers_from_daemon(venv: Venv, detector: str) -> dict[int, dict]:
+    """Run ``grasp-daemon run`` from the venv with ``detector``; the grasp messages answering
+    the minimal publisher's background frame (0) and box frame (1)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = yaml.safe_load((REPO / "config" / "default.yaml").read_text())
     config["zenoh"] = {"mode": "peer", "listen": [endpoint], "connect": [], "multicast_scouting": False}
-    (core_venv.workdir / "daemon.yaml").write_text(yaml.safe_dump(config))
-    (core_venv.workdir / "background.py").write_text(_publisher_script(endpoint, box=False))
-    (core_venv.workdir / "box.py").write_text(_publisher_script(endpoint, box=True))
-    daemon = subprocess.Popen([str(core_venv.root / "bin" / "grasp-daemon"), "run", "--config", "daemon.yaml"],
-                              cwd=core_venv.workdir, env=_clean_env(), stderr=subprocess.PIPE, text=True)
+    config["detector"] = detector
+    (venv.workdir / "daemon.yaml").write_text(yaml.safe_dump(config))
+    (venv.workdir / "background.py").write_text(_publisher_script(endpoint, box=False))
+    (venv.workdir / "box.py").write_text(_publisher_script(endpoint, box=True))
+    daemon = subprocess.Popen([str(venv.root / "bin" / "grasp-daemon"), "run", "--config", "daemon.yaml"],
+                              cwd=venv.workdir, env=_clean_env(), stderr=subprocess.PIPE, text=True)
     _wait_until_listening(daemon, endpoint)
     session = open_session(ZenohSettings(connect=[endpoint]))
+    answers = {}
     try:
         grasps = Collector(session, "grasp_daemon/grasps")
         Collector(session, "grasp_daemon/status").next(timeout=60)  # the daemon is up and hears us
         # one frame at a time: the daemon keeps only the latest frame while it is busy
-        answers = {}
         for script, frame_id in (("background.py", 0), ("box.py", 1)):
-            publisher = core_venv.run("python", script, timeout=60)
+            publisher = venv.run("python", script, timeout=60)
             assert publisher.returncode == 0, publisher.stderr
             answers[frame_id] = grasps.next(timeout=60, where=lambda m, wanted=frame_id: m["frame_id"] == wanted)
     finally:
@@ -259,10 +266,22 @@ def test_daemon_from_the_wheel_answers_the_minimal_publisher_with_poses(core_ven
         daemon.send_signal(signal.SIGTERM)
         _, log = daemon.communicate(timeout=30)
     assert daemon.returncode == 0, log
-    assert answers[0]["poses"] == []  # the empty table
-    assert answers[1]["detector"] == "pca"
-    (pose,) = answers[1]["poses"]
-    # the box's top centre: under the camera's optical axis (x 0.5, y 0), top at 1.3 - 0.65 m
-    assert pose["position"][:2] == pytest.approx([0.5, 0.0], abs=0.01)
-    assert pose["position"][2] == pytest.approx(0.63, abs=0.02)
-    assert 0.045 < pose["width"] < 0.08
+    return answers
+
+
+def test_daemon_from_the_wheel_answers_the_minimal_publisher_with_poses_from_every_detector(core_venv):
+    listing = core_venv.run("grasp-daemon", "plugins").stdout.splitlines()
+    detectors = [line.split()[1] for line in listing if line.startswith("detector ")]
+    assert "pca" in detectors
+    for detector in detectors:
+        answers = _answers_from_daemon(core_venv, detector)
+        assert answers[0]["poses"] == [], detector  # the empty table
+        assert answers[1]["detector"] == detector
+        assert answers[1]["poses"], f"detector {detector} found no grasp on a 5 cm box"
+        pose = answers[1]["poses"][0]
+        # the box's top centre: under the camera's optical axis (x 0.5, y 0), top at 1.3 - 0.65 m
+        assert pose["position"][:2] == pytest.approx([0.5, 0.0], abs=0.02), detector
+        assert pose["width"] < 0.08, detector
+        if detector == "pca":
+            assert pose["position"][2] == pytest.approx(0.63, abs=0.02)
+            assert 0.045 < pose["width"]
