@@ -1,0 +1,116 @@
+"""The shipped HAF model: plain arrays (``NAME.npz``, no pickle) + JSON metadata (``NAME.json``).
+
+Loading checks everything it relies on -- the format tag, every array's
+presence, dtype and shape, the counts agreeing with each other, finite values,
+feature rectangles inside the window -- and refuses a bad file with
+:class:`ModelError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from grasp_daemon_plugins.haf.classifier import HafClassifier
+from grasp_daemon_plugins.haf.features import MAX_REGIONS, UNKNOWN_BANDS, FeatureSet
+
+FORMAT = "grasp-daemon/haf-model/1"
+DEFAULT_MODEL = Path(__file__).with_name("haf_model.npz")
+
+
+class ModelError(ValueError):
+    """A model file is missing, corrupt or inconsistent."""
+
+
+@dataclass(frozen=True, eq=False)
+class HafModel:
+    features: FeatureSet
+    classifier: HafClassifier
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def compact(cls, pool: FeatureSet, classifier: HafClassifier, metadata: dict[str, Any]) -> "HafModel":
+        """Keep only the pool's HAF features the classifier selected; its columns become 0..n-1."""
+        chosen = classifier.columns_[classifier.columns_ < pool.haf_count]
+        features = pool.subset(chosen)
+        arrays = classifier.arrays()
+        arrays["columns"] = np.arange(features.count, dtype=np.int64)
+        return cls(features, HafClassifier.from_arrays(arrays), metadata)
+
+    def decision(self, heights: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+        return self.classifier.decision_function(self.features.compute(heights, unknown))
+
+    def save(self, path: Path | str) -> tuple[Path, Path]:
+        npz_path = Path(path).with_suffix(".npz")
+        json_path = npz_path.with_suffix(".json")
+        arrays = {"rectangles": self.features.rectangles, "weights": self.features.weights, "bands": self.features.bands}
+        arrays.update(self.classifier.arrays())
+        npz_path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(npz_path, **arrays)
+        json_path.write_text(json.dumps({"format": FORMAT, **self.metadata}, indent=2, sort_keys=True) + "\n")
+        return npz_path, json_path
+
+
+_ARRAYS = {  # name: (dtype kind, number of dimensions)
+    "rectangles": ("i", 3), "weights": ("f", 2), "bands": ("i", 2), "columns": ("i", 1),
+    "scale_min": ("f", 1), "scale": ("f", 1), "support_vectors": ("f", 2), "dual_coef": ("f", 1),
+    "intercept": ("f", 1), "gamma": ("f", 1),
+}
+
+
+def load_model(path: Path | str = DEFAULT_MODEL) -> HafModel:
+    npz_path = Path(path).with_suffix(".npz")
+    json_path = npz_path.with_suffix(".json")
+    for file in (npz_path, json_path):
+        if not file.is_file():
+            raise ModelError(f"HAF model {file}: missing")
+    try:
+        metadata = json.loads(json_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ModelError(f"HAF model {json_path}: not JSON ({exc})") from None
+    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
+        raise ModelError(f"HAF model {json_path}: format is {metadata.get('format') if isinstance(metadata, dict) else None!r}, expected {FORMAT!r}")
+    try:
+        with np.load(npz_path, allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelError(f"HAF model {npz_path}: not a readable .npz without pickle ({exc})") from None
+    try:
+        return _build(arrays, metadata)
+    except ValueError as exc:
+        raise ModelError(f"HAF model {npz_path}: {exc}") from None
+
+
+def _build(arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> HafModel:
+    for name, (kind, ndim) in _ARRAYS.items():
+        if name not in arrays:
+            raise ValueError(f"no array {name!r}")
+        array = arrays[name]
+        if array.dtype.kind != kind or array.ndim != ndim:
+            raise ValueError(f"{name} is {array.dtype}{array.shape}, expected a {ndim}-d {'integer' if kind == 'i' else 'float'} array")
+        if kind == "f" and not np.all(np.isfinite(array)):
+            raise ValueError(f"{name} holds non-finite values")
+    if arrays["rectangles"].shape[1:] != (MAX_REGIONS, 4) or arrays["weights"].shape[1:] != (MAX_REGIONS,):
+        raise ValueError(f"rectangles {arrays['rectangles'].shape} / weights {arrays['weights'].shape}, expected (F, 4, 4) / (F, 4)")
+    if arrays["bands"].shape[1:] != (6,):
+        raise ValueError(f"bands is {arrays['bands'].shape}, expected (S, 6)")
+    features = FeatureSet.of(arrays["rectangles"], arrays["weights"], arrays["bands"])  # checks the geometry
+    n = features.count
+    if not np.array_equal(arrays["columns"], np.arange(n)):
+        raise ValueError(f"columns must be 0..{n - 1} for {features.haf_count} HAF + {len(features.bands)} symmetry + {len(UNKNOWN_BANDS)} unknown-share features")
+    for name in ("scale_min", "scale"):
+        if arrays[name].shape != (n,):
+            raise ValueError(f"{name} has {arrays[name].shape[0]} entries, the model has {n} features")
+    if arrays["support_vectors"].shape[1] != n or len(arrays["support_vectors"]) == 0:
+        raise ValueError(f"support_vectors is {arrays['support_vectors'].shape}, expected (S>0, {n})")
+    if arrays["dual_coef"].shape != (len(arrays["support_vectors"]),):
+        raise ValueError(f"dual_coef has {arrays['dual_coef'].shape[0]} entries for {len(arrays['support_vectors'])} support vectors")
+    if arrays["intercept"].shape != (1,) or arrays["gamma"].shape != (1,) or arrays["gamma"][0] <= 0:
+        raise ValueError("intercept and gamma must be one number each, gamma > 0")
+    classifier = HafClassifier.from_arrays({name: arrays[name] for name in ("columns", "scale_min", "scale", "support_vectors", "dual_coef", "intercept", "gamma")})
+    return HafModel(features, classifier, metadata)

@@ -1,0 +1,234 @@
+"""``grasp-daemon train haf``: physics labels for this detector's own candidates, then the fit.
+
+Data: for each seeded tabletop scene (``random:0-399`` objects only) the camera
+renders the empty table and the scene, the daemon's background and
+segmentation stages run, and :class:`~grasp_daemon_plugins.haf.search.SegmentSearch`
+enumerates every candidate (approach x roll x centre).  A seeded sample of
+them per segment becomes poses exactly as the detector makes them, and each is
+executed by :class:`~grasp_daemon.sim.gripper.GraspSimulator` from the scene's
+saved start state: lifted or not is the label.  One ``scene_NNNN.npz`` per
+scene holds the candidates' windows and labels (plain arrays).
+
+Fit: a seeded pool of random HAF features (tens of thousands) is computed on
+every window; :class:`~grasp_daemon_plugins.haf.classifier.HafClassifier`
+keeps the best by F-score and grid-searches the RBF SVM; the model keeps
+only the selected features.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import numpy as np
+
+from grasp_daemon_plugins.haf.classifier import HafClassifier
+from grasp_daemon_plugins.haf.features import UNKNOWN_BANDS, FeatureSet, random_features, symmetry_bands
+from grasp_daemon_plugins.haf.grid import tilted_approaches
+from grasp_daemon_plugins.haf.model import DEFAULT_MODEL, HafModel
+from grasp_daemon_plugins.haf.search import SearchParams, SegmentSearch
+
+log = logging.getLogger(__name__)
+
+DATA_FORMAT = "grasp-daemon/haf-data/1"
+VERTICAL_SHARE = 0.5  # of the sampled candidates, the rest spread over the tilted approaches
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    objects: str = "random:0-399"
+    scenes: int = 80
+    objects_per_scene: int = 3
+    candidates_per_segment: int = 16
+    seed: int = 0
+    width: int = 320
+    height: int = 240
+    tilt_deg: float = 20.0
+    tilted_approaches: int = 4
+
+
+def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.ndarray]:
+    """Label a sample of one scene's candidates in the simulator; arrays, one row per executed grasp."""
+    from grasp_daemon.config import DaemonConfig
+    from grasp_daemon.protocol import decode_frame
+    from grasp_daemon.sim.camera import frame_payload
+    from grasp_daemon.sim.gripper import GraspSimulator
+    from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+    from grasp_daemon.types import GraspPose
+    from grasp_daemon_plugins.background_mog2 import Mog2Background, Mog2Params
+    from grasp_daemon_plugins.segmentation_tabletop import TabletopParams, TabletopSegmenter
+
+    config = DaemonConfig()
+    gripper = config.gripper.limits()
+    rng = np.random.default_rng(scene_seed)
+    approaches = tilted_approaches(spec.tilt_deg, spec.tilted_approaches)
+    search_params = SearchParams()
+    rows: dict[str, list] = {key: [] for key in ("heights", "unknown", "success", "approach", "roll")}
+    scene_spec = SceneSpec.from_object_spec(spec.objects, spec.objects_per_scene, scene_seed,
+                                            camera=CameraSpec(width=spec.width, height=spec.height))
+    with TabletopScene(scene_spec) as scene:
+        background = Mog2Background(Mog2Params())
+        segmenter = TabletopSegmenter(TabletopParams())
+        background.apply(decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None)))
+        frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, None))
+        segmentation = segmenter.segment(frame, background.apply(frame))
+        with GraspSimulator.from_scene_description(scene.scene_description()) as simulator:
+            for segment in segmentation.segments:
+                if len(segment.points) < 20:
+                    continue
+                search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, approaches, search_params)
+                candidates = search.candidates()
+                if len(candidates) == 0:
+                    continue
+                weights = np.where(candidates.approach == 0, VERTICAL_SHARE, (1 - VERTICAL_SHARE) / max(len(approaches) - 1, 1))
+                if len(approaches) == 1:
+                    weights = np.ones(len(candidates))
+                weights = weights / weights.sum()
+                order = rng.choice(len(candidates), size=min(len(candidates), 4 * spec.candidates_per_segment),
+                                   replace=False, p=weights)
+                executed = 0
+                for index in order:
+                    geometry = search.geometry(candidates, int(index), gripper)
+                    if geometry is None:
+                        continue  # the detector never proposes these: nothing to learn
+                    pose = GraspPose.from_axes(geometry.position, geometry.approach, geometry.closing_axis,
+                                               width=geometry.width, score=0.0, detector="haf", frame_id=1,
+                                               stamp_ns=0, segment_id=segment.segment_id)
+                    outcome = simulator.execute(pose)
+                    for key, value in (("heights", candidates.heights[index]), ("unknown", candidates.unknown[index]),
+                                       ("success", outcome.success), ("approach", candidates.approach[index]),
+                                       ("roll", candidates.roll[index])):
+                        rows[key].append(value)
+                    executed += 1
+                    if executed >= spec.candidates_per_segment:
+                        break
+    from grasp_daemon_plugins.haf.features import WINDOW
+
+    return {
+        "heights": np.asarray(rows["heights"], dtype=np.float32).reshape(-1, WINDOW, WINDOW),
+        "unknown": np.asarray(rows["unknown"], dtype=bool).reshape(-1, WINDOW, WINDOW),
+        "success": np.asarray(rows["success"], dtype=bool),
+        "approach": np.asarray(rows["approach"], dtype=np.int8),
+        "roll": np.asarray(rows["roll"], dtype=np.int8),
+    }
+
+
+def _scene_job(job: tuple[int, int, DataSpec, str]) -> tuple[int, int, int]:
+    number, scene_seed, spec, out = job
+    try:
+        arrays = scene_data(number, scene_seed, spec)
+    except Exception as exc:  # name the scene across the process boundary
+        raise RuntimeError(f"scene {number} (seed {scene_seed}) failed: {type(exc).__name__}: {exc}") from exc
+    np.savez_compressed(Path(out) / f"scene_{number:04d}.npz", **arrays)
+    return number, len(arrays["success"]), int(arrays["success"].sum())
+
+
+def generate_data(spec: DataSpec, out: Path, workers: int = 1, progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    from grasp_daemon.benchmark import scene_seeds
+    from grasp_daemon.sim.scene import parse_object_spec
+
+    parse_object_spec(spec.objects)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(n, s, spec, str(out)) for n, s in enumerate(scene_seeds(spec.seed, spec.scenes))]
+    started = time.perf_counter()
+    grasps = lifted = 0
+    with tqdm(total=len(jobs), unit="scene", desc="haf data", disable=not progress) as bar:
+        def done(result: tuple[int, int, int]) -> None:
+            nonlocal grasps, lifted
+            grasps += result[1]
+            lifted += result[2]
+            bar.update()
+            bar.set_postfix(grasps=grasps, lifted=f"{lifted / max(grasps, 1):.0%}")
+
+        if workers == 1:
+            for job in jobs:
+                done(_scene_job(job))
+        else:
+            with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+                for result in pool.imap_unordered(_scene_job, jobs, chunksize=1):
+                    done(result)
+    index = {"format": DATA_FORMAT, "spec": spec.__dict__, "grasps": grasps, "lifted": lifted,
+             "wall_time_s": round(time.perf_counter() - started, 1)}
+    (out / "data.json").write_text(json.dumps(index, indent=2) + "\n")
+    return index
+
+
+def load_data(directory: Path) -> dict[str, np.ndarray]:
+    index_path = directory / "data.json"
+    if not index_path.is_file():
+        raise ValueError(f"{directory}: no data.json (generate data with `grasp-daemon train haf --data DIR`)")
+    index = json.loads(index_path.read_text())
+    if index.get("format") != DATA_FORMAT:
+        raise ValueError(f"{index_path}: format {index.get('format')!r}, expected {DATA_FORMAT!r}")
+    paths = sorted(directory.glob("scene_[0-9][0-9][0-9][0-9].npz"))
+    if not paths:
+        raise ValueError(f"{directory}: no scene_NNNN.npz files")
+    parts: dict[str, list] = {}
+    for path in paths:
+        with np.load(path, allow_pickle=False) as archive:
+            for name in ("heights", "unknown", "success", "approach", "roll"):
+                parts.setdefault(name, []).append(archive[name])
+    return {name: np.concatenate(values) for name, values in parts.items()} | {"index": index}
+
+
+def fit(data: dict, seed: int, pool_size: int, selected: int) -> tuple[HafModel, dict]:
+    rng = np.random.default_rng(seed)
+    rectangles, weights = random_features(pool_size, rng)
+    pool = FeatureSet.of(rectangles, weights, symmetry_bands())
+    started = time.process_time()
+    X = pool.compute(data["heights"], data["unknown"])
+    y = data["success"].astype(int)
+    classifier = HafClassifier(n_selected=selected, keep_last=len(pool.bands) + len(UNKNOWN_BANDS), random_state=seed)
+    classifier.fit(X, y)
+    report = {
+        "samples": int(len(y)), "positives": int(y.sum()), "pool": pool_size, "selected": selected,
+        "best_params": classifier.best_params_, "cv_average_precision": round(classifier.cv_score_, 4),
+        "train_accuracy": round(classifier.score(X, y), 4), "support_vectors": int(len(classifier.support_vectors_)),
+        "fit_cpu_s": round(time.process_time() - started, 1), "seed": seed,
+        "training_data": data["index"].get("spec", {}),
+    }
+    return HafModel.compact(pool, classifier, report), report
+
+
+def add_train_command(train_group) -> None:
+    @train_group.command("haf")
+    @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+                  help="labelled data: reused when it holds data.json, else generated there (default: a temporary folder)")
+    @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=DEFAULT_MODEL, show_default=True,
+                  help="model to write (NAME.npz and NAME.json)")
+    @click.option("--scenes", default=DataSpec.scenes, show_default=True, type=click.IntRange(1, 9999))
+    @click.option("--objects", "object_spec", default=DataSpec.objects, show_default=True,
+                  help="tuning objects only: random:0-399 or your own shapes")
+    @click.option("--candidates-per-segment", default=DataSpec.candidates_per_segment, show_default=True, type=click.IntRange(1))
+    @click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
+    @click.option("--seed", default=0, show_default=True, type=click.IntRange(0))
+    @click.option("--pool", "pool_size", default=20000, show_default=True, type=click.IntRange(10), help="random HAF features drawn")
+    @click.option("--selected", default=300, show_default=True, type=click.IntRange(1), help="kept by F-score")
+    def train_haf(data_dir, out, scenes, object_spec, candidates_per_segment, workers, seed, pool_size, selected) -> None:
+        """Label this detector's own candidates in the simulator, then fit features and the SVM."""
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="haf-data-") as scratch:
+            directory = data_dir or Path(scratch)
+            if not (directory / "data.json").is_file():
+                spec = DataSpec(objects=object_spec, scenes=scenes, candidates_per_segment=candidates_per_segment, seed=seed)
+                try:
+                    index = generate_data(spec, directory, workers=workers)
+                except ValueError as exc:
+                    raise click.ClickException(str(exc)) from None
+                click.echo(f"labelled {index['grasps']} grasps ({index['lifted']} lifted) in {index['wall_time_s']} s -> {directory}")
+            try:
+                data = load_data(directory)
+            except ValueError as exc:
+                raise click.ClickException(str(exc)) from None
+            model, report = fit(data, seed, pool_size, selected)
+        npz_path, json_path = model.save(out)
+        click.echo(json.dumps(report, indent=1))
+        click.echo(f"wrote {npz_path} and {json_path}")
