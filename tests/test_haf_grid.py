@@ -48,7 +48,7 @@ def test_box_cells_have_the_box_height_and_free_table_cells_zero(vertical_grid):
     assert not grid.occupied[in_front].any()
 
 
-def test_cells_in_the_boxs_shadow_are_unknown_and_filled_as_high_as_the_box(vertical_grid):
+def test_cells_in_the_boxs_shadow_are_unknown_and_filled_as_the_table_they_continue(vertical_grid):
     search, grid, xy = vertical_grid
     # Camera at x = 0.3, 0.7 m above the table: the 9 cm box hides about 5 cm of table behind it.
     behind = (
@@ -59,16 +59,19 @@ def test_cells_in_the_boxs_shadow_are_unknown_and_filled_as_high_as_the_box(vert
     assert behind.sum() >= 4
     assert np.isnan(grid.heights[behind]).all()
     filled = search.filled[0][0]
-    assert (filled[behind] > BOX.size[2] - 0.01).all()  # a finger is not planned into the unseen space
+    np.testing.assert_allclose(filled[behind], 0.0, atol=0.004)  # the lower surface continued, not the box
     assert not np.isnan(filled).any()
 
 
-def test_unknown_cells_far_from_anything_seen_take_the_highest_seen_height():
-    heights = np.full((10, 10), np.nan, dtype=np.float32)
-    heights[0, 0], heights[9, 9] = 0.02, 0.05
+def test_a_dropout_inside_a_top_face_is_filled_as_the_top_not_as_a_hole():
+    heights = np.zeros((20, 20), dtype=np.float32)
+    heights[5:15, 5:15] = 0.04  # an object's top face
+    heights[9:11, 9:11] = np.nan  # no depth there (a shiny spot)
+    heights[0:2, 0:2] = np.nan  # nothing seen at the edge of the table
     filled = fill_unknown(heights, radius=2)
-    assert filled[1, 1] == pytest.approx(0.02) and filled[8, 8] == pytest.approx(0.05)
-    assert filled[5, 5] == pytest.approx(0.05)
+    np.testing.assert_allclose(filled[9:11, 9:11], 0.04)
+    np.testing.assert_allclose(filled[0:2, 0:2], 0.0)
+    assert not np.isnan(filled).any()
 
 
 def _box_surface_and_table(box: Box, spacing: float = 0.0015) -> np.ndarray:

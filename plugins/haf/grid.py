@@ -12,9 +12,9 @@ which is far cheaper than re-binning the points twelve times.
 
 Cells no point fell in are *unknown* (NaN), not holes: the camera saw the table
 wherever the table is free, so a cell with nothing in it was hidden, typically in
-the shadow of a taller object.  :func:`fill_unknown` gives such a cell the
-highest height it plausibly has (the tallest seen cell nearby), so a finger is
-never planned into unseen space; features also get the window's unknown share.
+the shadow of a taller object.  :func:`fill_unknown` continues the lower
+surface next to it, and the features get each finger slot's unknown share, so
+the classifier learns how far to trust what was not seen.
 """
 
 from __future__ import annotations
@@ -163,15 +163,21 @@ def roll_grid(base: BaseGrid, roll: float, cell: float, size: int) -> RollGrid:
 
 
 def fill_unknown(heights: np.ndarray, radius: int) -> np.ndarray:
-    """Unknown cells take the highest seen height within ``radius`` cells (the hidden space can be that
-    high); cells with nothing seen that close take the grid's highest seen height."""
+    """Unknown cells take the lowest seen height within ``radius`` cells; cells with nothing seen that
+    close take the grid's lowest seen height.
+
+    A cell is hidden because something taller stands between it and the camera, so the hidden
+    surface most likely continues the *lower* surface next to it (the table behind an object, not
+    the object's top).  That differs from a hole: a depth dropout inside an object's top face is
+    filled with the top's height, where the original read it as the table.
+    """
     unknown = np.isnan(heights)
     if not unknown.any():
         return heights
     if unknown.all():
         return np.zeros_like(heights)
-    seen = np.where(unknown, np.float32(-1e6), heights).astype(np.float32)
+    seen = np.where(unknown, np.float32(1e6), heights).astype(np.float32)
     kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
-    nearby = cv2.dilate(seen, kernel)
+    nearby = cv2.erode(seen, kernel)
     filled = np.where(unknown, nearby, heights)
-    return np.where(filled <= -1e5, np.nanmax(heights), filled).astype(np.float32)
+    return np.where(filled >= 1e5, np.nanmin(heights), filled).astype(np.float32)
