@@ -30,17 +30,17 @@ def test_search_scores_rank_the_middle_of_the_object_first():
     _, _, segmentation = segment_scene([BOX])
     (segment,) = segmentation.segments
     search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, [np.array([0.0, 0.0, -1.0])], SearchParams())
-    candidates = search.candidates()
+    candidates = search.candidates(GRIPPER)
     assert len(candidates) > 100  # every object cell, 12 rolls
     # The classifier says yes to every centre of roll 0 (closing along base x, across the 4 cm side).
     decision = np.where(candidates.roll == 0, 1.0, -1.0)
     scores = search.scores(candidates, decision)
     best = int(np.argmax(scores))
-    geometry = search.geometry(candidates, best, GRIPPER)
+    geometry = search.geometry(candidates, best)
     assert candidates.roll[best] == 0
     assert abs(geometry.position[0] - BOX.center[0]) < 0.006  # centred across the closing line
     assert abs(geometry.position[1] - BOX.center[1]) < BOX.size[1] / 2 - 0.015
-    edge = np.flatnonzero((candidates.roll == 0) & (candidates.column == candidates.column[best] + 2)
+    edge = np.flatnonzero((candidates.roll == 0) & (candidates.column == candidates.column[best] + 1)
                           & (candidates.row == candidates.row[best]))
     assert scores[edge[0]] < scores[best]  # off-centre along the closing axis scores less
     # A negative candidate ranks below every positive one, whatever its neighbours.
@@ -53,21 +53,17 @@ def test_grasp_geometry_from_the_local_height_profile():
     _, _, segmentation = segment_scene([BOX])
     (segment,) = segmentation.segments
     search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, [np.array([0.0, 0.0, -1.0])], SearchParams())
-    candidates = search.candidates()
-    across_short = (candidates.roll == 0)  # roll 0 closes along base x: across the 4 cm side
-    across_long = (candidates.roll == 6)  # roll 90 deg: along the 9 cm side, wider than the opening
-    centre = [int(i) for i in np.flatnonzero(across_short)
-              if (g := search.geometry(candidates, int(i), GRIPPER)) is not None
-              and np.linalg.norm(g.position[:2] - BOX.center[:2]) < 0.008]
-    geometry = search.geometry(candidates, centre[0], GRIPPER)
+    candidates = search.candidates(GRIPPER)
+    across_short = candidates.roll == 0  # roll 0 closes along base x: across the 4 cm side
+    offsets = [np.linalg.norm(search.geometry(candidates, int(i)).position[:2] - BOX.center[:2]) for i in np.flatnonzero(across_short)]
+    geometry = search.geometry(candidates, int(np.flatnonzero(across_short)[np.argmin(offsets)]))
+    assert np.linalg.norm(geometry.position[:2] - BOX.center[:2]) < 0.008
 
     np.testing.assert_allclose(geometry.closing_axis, [1, 0, 0], atol=1e-9)
     np.testing.assert_allclose(geometry.approach, [0, 0, -1], atol=1e-9)
     assert BOX.size[0] + 0.01 <= geometry.width + 1e-9 <= BOX.size[0] + 0.01 + 0.011  # 1 cm cells
     assert geometry.position[2] == pytest.approx(BOX.top - GRIPPER.finger_depth / 2, abs=0.005)
-    assert all(search.geometry(candidates, int(i), GRIPPER) is None for i in np.flatnonzero(across_long)
-               if abs(candidates.column[i] - 27.5) < 2 and abs(candidates.row[i] - 27.5) < 2)
-    for i in np.flatnonzero(candidates.roll < 12)[::7]:
-        g = search.geometry(candidates, int(i), GRIPPER)
-        assert g is None or g.width <= GRIPPER.max_opening
-        assert g is None or g.position[2] >= TABLE_HEIGHT + 0.01 - 1e-9
+    # Closing along the 9 cm side needs more than the 8 cm opening: no candidates there.
+    assert not np.any(candidates.roll == 6)
+    assert candidates.width.max() <= GRIPPER.max_opening
+    assert candidates.grasp_height.min() >= 0.01 - 1e-6  # fingertips clear of the table

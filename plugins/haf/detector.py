@@ -20,7 +20,7 @@ from grasp_daemon_plugins.haf.model import DEFAULT_MODEL, HafModel, load_model
 from grasp_daemon_plugins.haf.search import MAX_SCORE, NEGATIVE_OFFSET, SearchParams, SegmentSearch
 
 MIN_SEGMENT_POINTS = 20
-GEOMETRY_TRIES = 60  # candidates per segment turned into poses at most (most are near-duplicates)
+GEOMETRY_TRIES = 60  # candidates per segment looked at for poses at most (most are near-duplicates)
 
 
 class HafParams(StageParams):
@@ -56,7 +56,7 @@ class HafDetector(Detector):
             SegmentSearch(segment, segmentation.scene.points, segmentation.table, self.approaches, self.search_params)
             for segment in inputs.segments if len(segment.points) >= MIN_SEGMENT_POINTS
         ]
-        found = [search.candidates() for search in searches]
+        found = [search.candidates(inputs.gripper) for search in searches]
         if not any(len(c) for c in found):
             return []
         decision = self.model.decision(np.concatenate([c.heights for c in found]), np.concatenate([c.unknown for c in found]))
@@ -81,9 +81,7 @@ class HafDetector(Detector):
             if self.params.min_score is not None and normalised < self.params.min_score:
                 break
             a, k = int(candidates.approach[index]), int(candidates.roll[index])
-            geometry = search.geometry(candidates, index, inputs.gripper)
-            if geometry is None:
-                continue
+            geometry = search.geometry(candidates, index)
             if any(a == pa and min(abs(k - pk), rolls - abs(k - pk)) <= 1 and np.linalg.norm(geometry.position - pp) < 0.015
                    for pa, pk, pp in picked):
                 continue  # a near-duplicate of a better pose

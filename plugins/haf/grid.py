@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -91,6 +92,11 @@ class BaseGrid:
     def half_extent(self) -> float:
         return 0.5 * self.heights.shape[0] * self.fine_cell
 
+    @cached_property
+    def flat_for_max(self) -> np.ndarray:
+        """Heights with unknown as -inf, flattened: what the roll grids take maxima of."""
+        return np.nan_to_num(self.heights, nan=-np.inf).ravel()
+
 
 def base_grid(coordinates: np.ndarray, object_coordinates: np.ndarray, cell: float, size: int) -> BaseGrid:
     """Bin approach-frame points; big enough that every roll of a ``size`` x ``size`` grid fits inside."""
@@ -145,21 +151,35 @@ class RollGrid:
         return along[:, None] * self.closing + across[:, None] * self.side
 
 
-def roll_grid(base: BaseGrid, roll: float, cell: float, size: int) -> RollGrid:
-    """Sample the base grid under a grid rotated by ``roll``: each cell the max of its fine cells."""
+@lru_cache(maxsize=64)
+def _roll_samples(roll: float, fine_cell: float, base_cells: int, size: int) -> np.ndarray:
+    """Flat base-grid index of each fine sample under a ``size`` x ``size`` grid rotated by ``roll``
+    (the same for every cloud, so computed once)."""
     fine_size = size * SUBCELLS
-    offsets = (np.arange(fine_size) - (fine_size - 1) / 2) * base.fine_cell
+    offsets = (np.arange(fine_size) - (fine_size - 1) / 2) * fine_cell
     along, across = np.meshgrid(offsets, offsets)  # along: columns (closing), across: rows
     c, s = math.cos(roll), math.sin(roll)
-    x = along * c - across * s
-    y = along * s + across * c
-    column = np.floor((x + base.half_extent) / base.fine_cell).astype(np.int64)
-    row = np.floor((y + base.half_extent) / base.fine_cell).astype(np.int64)
-    fine_heights = base.heights[row, column].reshape(size, SUBCELLS, size, SUBCELLS)
-    fine_occupied = base.occupied[row, column].reshape(size, SUBCELLS, size, SUBCELLS)
-    with np.errstate(invalid="ignore"):
-        heights = np.fmax.reduce(np.fmax.reduce(fine_heights, axis=3), axis=1)
-    return RollGrid(heights, fine_occupied.any(axis=(1, 3)), roll, cell)
+    half = 0.5 * base_cells * fine_cell
+    column = np.floor((along * c - across * s + half) / fine_cell).astype(np.int64)
+    row = np.floor((along * s + across * c + half) / fine_cell).astype(np.int64)
+    return np.clip(row, 0, base_cells - 1) * base_cells + np.clip(column, 0, base_cells - 1)  # (fine, fine)
+
+
+def roll_grid(base: BaseGrid, roll: float, cell: float, size: int) -> RollGrid:
+    """Sample the base grid under a grid rotated by ``roll``: each cell the max of its fine cells."""
+    samples = _roll_samples(roll, base.fine_cell, base.heights.shape[0], size)
+    # Max over each cell's SUBCELLS x SUBCELLS fine samples as elementwise maxima of strided views
+    # (much faster than a reduction over two non-contiguous axes).
+    fine_heights = base.flat_for_max[samples]
+    fine_occupied = base.occupied.ravel()[samples]
+    heights = fine_heights[0::SUBCELLS, 0::SUBCELLS].copy()
+    occupied = fine_occupied[0::SUBCELLS, 0::SUBCELLS].copy()
+    for dr in range(SUBCELLS):
+        for dc in range(SUBCELLS):
+            np.maximum(heights, fine_heights[dr::SUBCELLS, dc::SUBCELLS], out=heights)
+            occupied |= fine_occupied[dr::SUBCELLS, dc::SUBCELLS]
+    heights[np.isneginf(heights)] = np.nan
+    return RollGrid(heights, occupied, roll, cell)
 
 
 def fill_unknown(heights: np.ndarray, radius: int) -> np.ndarray:

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from grasp_daemon.types import GripperLimits, Segment, TablePlane
 from grasp_daemon_plugins.haf.features import HALF_WINDOW, WINDOW
@@ -39,6 +38,9 @@ SCORE_MASK = np.array(
     dtype=np.float32,
 )
 MAX_SCORE = float(SCORE_MASK.sum())  # 123
+_WINDOW_OFFSETS = np.arange(WINDOW)
+_FINGER_ROWS = np.ones((3, 1), np.uint8)  # the finger pads (2.1 cm) cover about three 1 cm rows
+_THREE_COLUMNS = np.ones((1, 3), np.uint8)
 NEGATIVE_OFFSET = 2 * MAX_SCORE  # a negative centre ranks below every positive one
 
 
@@ -54,7 +56,7 @@ class SearchParams:
 
 @dataclass(frozen=True, eq=False)
 class Candidates:
-    """Every candidate of a segment, one row each."""
+    """Every candidate of a segment the gripper can close around, one row each."""
 
     heights: np.ndarray  # (C, 14, 14) float32 windows, unknown cells filled
     unknown: np.ndarray  # (C, 14, 14) bool
@@ -62,9 +64,14 @@ class Candidates:
     roll: np.ndarray  # (C,) index into the rolls
     row: np.ndarray  # (C,) cell of the roll grid
     column: np.ndarray
+    grasp_height: np.ndarray  # (C,) fingertips, along the approach frame's up, m
+    width: np.ndarray  # (C,) opening, m
 
     def __len__(self) -> int:
         return len(self.row)
+
+    def take(self, chosen: np.ndarray) -> "Candidates":
+        return Candidates(*(getattr(self, name)[chosen] for name in self.__dataclass_fields__))
 
 
 @dataclass(frozen=True)
@@ -73,7 +80,6 @@ class GraspGeometry:
     approach: np.ndarray
     closing_axis: np.ndarray
     width: float
-    top_height: float  # local top, along the approach frame's up, m above the frame's origin
 
 
 def integrated_scores(positive: np.ndarray) -> np.ndarray:
@@ -103,26 +109,60 @@ class SegmentSearch:
             self.grids.append(rolls)
             self.filled.append([fill_unknown(grid.heights, params.unknown_fill_radius) for grid in rolls])
 
-    def candidates(self) -> Candidates:
+    def candidates(self, gripper: GripperLimits) -> Candidates:
+        """Object cells of every roll with a full window around them, where the fingers fit."""
         size = self.params.grid_size
         inner = np.zeros((size, size), dtype=bool)
         inner[HALF_WINDOW: size - WINDOW + HALF_WINDOW + 1, HALF_WINDOW: size - WINDOW + HALF_WINDOW + 1] = True
-        parts: dict[str, list] = {key: [] for key in ("heights", "unknown", "approach", "roll", "row", "column")}
+        parts: dict[str, list] = {key: [] for key in Candidates.__dataclass_fields__}
         for a, rolls in enumerate(self.grids):
             for k, grid in enumerate(rolls):
                 rows, columns = np.nonzero(grid.occupied & inner)
-                windows = sliding_window_view(self.filled[a][k], (WINDOW, WINDOW))
-                unknown = sliding_window_view(np.isnan(grid.heights), (WINDOW, WINDOW))
-                parts["heights"].append(windows[rows - HALF_WINDOW, columns - HALF_WINDOW])
-                parts["unknown"].append(unknown[rows - HALF_WINDOW, columns - HALF_WINDOW])
+                filled = self.filled[a][k]
+                grasp_height, width = self._fingers(a, grid, filled, rows, columns, gripper)
+                fits = np.isfinite(width)
+                rows, columns = rows[fits], columns[fits]
+                window_rows = (rows - HALF_WINDOW)[:, None, None] + _WINDOW_OFFSETS[None, :, None]
+                window_columns = (columns - HALF_WINDOW)[:, None, None] + _WINDOW_OFFSETS[None, None, :]
+                parts["heights"].append(filled[window_rows, window_columns])
+                parts["unknown"].append(np.isnan(grid.heights)[window_rows, window_columns])
                 parts["approach"].append(np.full(len(rows), a))
                 parts["roll"].append(np.full(len(rows), k))
                 parts["row"].append(rows)
                 parts["column"].append(columns)
-        if not parts["row"] or sum(len(r) for r in parts["row"]) == 0:
-            empty = np.zeros(0, dtype=np.int64)
-            return Candidates(np.zeros((0, WINDOW, WINDOW), np.float32), np.zeros((0, WINDOW, WINDOW), bool), empty, empty, empty, empty)
+                parts["grasp_height"].append(grasp_height[fits])
+                parts["width"].append(width[fits])
+        if not parts["row"]:
+            empty = np.zeros(0)
+            return Candidates(np.zeros((0, WINDOW, WINDOW), np.float32), np.zeros((0, WINDOW, WINDOW), bool),
+                              *(empty.astype(np.int64),) * 4, empty, empty)
         return Candidates(**{key: np.concatenate(value) for key, value in parts.items()})
+
+    def _fingers(self, a: int, grid: RollGrid, filled: np.ndarray, rows: np.ndarray, columns: np.ndarray,
+                 gripper: GripperLimits) -> tuple[np.ndarray, np.ndarray]:
+        """Fingertip height and opening of candidates; the opening is inf where the object is wider.
+
+        The fingertips go half a finger below the local top (the 3 x 3 cells' highest), no lower
+        than the table allows.  The opening comes from the height profile across the closing line
+        (the max over the three rows the finger pads cover): each finger goes down at the first
+        column on its side where the profile is below the fingertips; the fingers close
+        symmetrically, so the farther side sets the opening.
+        """
+        cell = self.params.cell
+        band_grid = cv2.dilate(filled, _FINGER_ROWS, borderType=cv2.BORDER_REPLICATE)  # max over rows r-1..r+1
+        top = cv2.dilate(band_grid, _THREE_COLUMNS, borderType=cv2.BORDER_REPLICATE)[rows, columns]
+        table = self.frames[a].table_height(self.table, grid.cell_centres(rows, columns)) if len(rows) else np.zeros(0)
+        height = np.minimum(np.maximum(top - 0.5 * gripper.finger_depth, table + self.params.table_clearance), top)
+        band = band_grid[rows]  # (C, size)
+        free = band <= height[:, None]
+        index = np.arange(band.shape[1])[None, :]
+        right = np.where(free & (index > columns[:, None]), index, band.shape[1] + 100).min(axis=1)
+        left = np.where(free & (index < columns[:, None]), index, -100).max(axis=1)
+        reach = np.maximum(right - columns, columns - left)
+        width = 2 * (reach - 0.5) * cell + self.params.width_margin
+        # Up to half a cell over the opening is the grid's rounding: such grasps are kept, at the opening.
+        fits = (width <= gripper.max_opening + cell / 2) & (right < band.shape[1]) & (left >= 0)
+        return height, np.where(fits, np.minimum(width, gripper.max_opening), np.inf)
 
     def scores(self, candidates: Candidates, decision: np.ndarray) -> np.ndarray:
         """Integrated score of each candidate (positives 0..123, negatives below -123)."""
@@ -141,37 +181,14 @@ class SegmentSearch:
                 score[chosen] = np.where(is_positive, integrated, integrated - NEGATIVE_OFFSET)
         return score
 
-    def geometry(self, candidates: Candidates, index: int, gripper: GripperLimits) -> GraspGeometry | None:
-        """The pose of candidate ``index``; None when the object there is wider than the opening."""
+    def geometry(self, candidates: Candidates, index: int) -> GraspGeometry:
+        """The pose of candidate ``index``."""
         a, k = int(candidates.approach[index]), int(candidates.roll[index])
-        i, j = int(candidates.row[index]), int(candidates.column[index])
-        frame, grid, filled = self.frames[a], self.grids[a][k], self.filled[a][k]
-        cell = self.params.cell
-        top = float(filled[i - 1: i + 2, j - 1: j + 2].max())
-        across = grid.cell_centres(np.array([i]), np.array([j]))
-        table = float(frame.table_height(self.table, across)[0])
-        height = min(max(top - 0.5 * gripper.finger_depth, table + self.params.table_clearance), top)
-
-        # Width from the height profile across the closing line: the fingers go down where the
-        # profile (the max over the rows the finger pads cover) drops below the fingertips.
-        profile = filled[i - 1: i + 2].max(axis=0)
-        blocked = profile > height
-        reach = [0, 0]
-        for side, step in enumerate((1, -1)):
-            c = j + step
-            while 0 <= c < len(profile) and blocked[c]:
-                c += step
-            if not 0 <= c < len(profile):
-                return None
-            reach[side] = abs(c - j)
-        half = (max(reach) - 0.5) * cell
-        width = 2 * half + self.params.width_margin
-        if width > gripper.max_opening + cell / 2:
-            return None
-        width = min(width, gripper.max_opening)
-        position = frame.to_base(np.array([across[0, 0], across[0, 1], height]))
+        frame, grid = self.frames[a], self.grids[a][k]
+        across = grid.cell_centres(candidates.row[index: index + 1], candidates.column[index: index + 1])[0]
+        position = frame.to_base(np.array([across[0], across[1], candidates.grasp_height[index]]))
         closing = frame.axes[:, :2] @ grid.closing
-        return GraspGeometry(position, frame.approach, closing, float(width), top)
+        return GraspGeometry(position, frame.approach, closing, float(candidates.width[index]))
 
 
 def _table_point_along(point: np.ndarray, approach: np.ndarray, table: TablePlane | None) -> np.ndarray:

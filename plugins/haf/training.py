@@ -82,20 +82,17 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
                 if len(segment.points) < 20:
                     continue
                 search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, approaches, search_params)
-                candidates = search.candidates()
+                candidates = search.candidates(gripper)
                 if len(candidates) == 0:
                     continue
                 weights = np.where(candidates.approach == 0, VERTICAL_SHARE, (1 - VERTICAL_SHARE) / max(len(approaches) - 1, 1))
                 if len(approaches) == 1:
                     weights = np.ones(len(candidates))
                 weights = weights / weights.sum()
-                order = rng.choice(len(candidates), size=min(len(candidates), 4 * spec.candidates_per_segment),
+                order = rng.choice(len(candidates), size=min(len(candidates), spec.candidates_per_segment),
                                    replace=False, p=weights)
-                executed = 0
                 for index in order:
-                    geometry = search.geometry(candidates, int(index), gripper)
-                    if geometry is None:
-                        continue  # the detector never proposes these: nothing to learn
+                    geometry = search.geometry(candidates, int(index))
                     pose = GraspPose.from_axes(geometry.position, geometry.approach, geometry.closing_axis,
                                                width=geometry.width, score=0.0, detector="haf", frame_id=1,
                                                stamp_ns=0, segment_id=segment.segment_id)
@@ -104,9 +101,6 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
                                        ("success", outcome.success), ("approach", candidates.approach[index]),
                                        ("roll", candidates.roll[index])):
                         rows[key].append(value)
-                    executed += 1
-                    if executed >= spec.candidates_per_segment:
-                        break
     from grasp_daemon_plugins.haf.features import WINDOW
 
     return {

@@ -1,0 +1,72 @@
+# grasp-daemon config with the haf detector (Height Accumulated Features; plugins/haf/).
+# `grasp-daemon check-config config/haf.yaml` checks it; everything but the detector is
+# config/default.yaml's.
+
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
+  connect: []
+  multicast_scouting: false
+
+keys:
+  frames: camera/rgbd
+  grasps: grasp_daemon/grasps
+  executions: grasp_daemon/executions
+  status: grasp_daemon/status
+  errors: grasp_daemon/errors
+  alive: grasp_daemon/alive
+
+background: mog2
+segmentation: tabletop
+detector: haf
+executor: publish
+
+# Parameters per stage kind and plugin; only the selected plugin's are used,
+# every listed one is checked.
+params:
+  background:
+    mog2:
+      dilate_px: 7
+  segmentation:
+    tabletop:
+      zmin: 0.01
+      zmax: 0.5
+      th_points: 50
+  detector:
+    pca:
+      margin: 0.01
+    haf:
+      model: null              # null: the shipped plugins/haf/haf_model.npz (+ .json)
+      tilted_approaches: 0     # extra approach directions around the vertical, each its own grid
+      tilt_deg: 20.0           # their tilt from vertical (the grasp filter allows up to 30)
+      rolls: 12                # closing rotations, 0-165 deg
+      grid_size: 56            # cells per side, 1 cm each
+      cell: 0.01
+      poses_per_segment: 3
+      min_score: null          # null: every segment keeps its best poses
+      table_clearance: 0.01
+      width_margin: 0.01
+      unknown_fill_radius: 3
+
+gripper:                 # detectors and the grasp filter respect these
+  max_opening: 0.08    # m
+  finger_depth: 0.04   # m
+
+# Always applied after the detector: nothing outside this box, wider than
+# gripper.max_opening or tilted more than this from straight down is published.
+grasp_filter:
+  workspace_min: [0.2, -0.5, 0.55]
+  workspace_max: [1.0, 0.5, 1.2]
+  max_approach_angle_deg: 30
+
+# Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
+ros2:
+  enabled: false
+  domain_id: 0
+  poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
+  best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
+  frame_id: base_link
+
+max_poses: 10
+status_period_s: 1.0
+min_valid_depth: 0.05
