@@ -46,7 +46,8 @@ def test_search_scores_rank_the_middle_of_the_object_first():
     # A negative candidate ranks below every positive one, whatever its neighbours.
     lowest_positive = scores[decision > 0].min()
     decision[best] = -1.0
-    assert search.scores(candidates, decision)[best] < lowest_positive
+    rescored = search.scores(candidates, decision)
+    assert rescored[best] < lowest_positive and rescored[best] < -MAX_SCORE  # below the lowest a positive can score
 
 
 def test_grasp_geometry_from_the_local_height_profile():

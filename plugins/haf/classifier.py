@@ -32,7 +32,7 @@ class HafClassifier:
         from sklearn.model_selection import GridSearchCV, StratifiedKFold
         from sklearn.svm import SVC
 
-        X = np.asarray(X, dtype=np.float64)
+        X = np.asarray(X)  # a big pool may come as float32: only the selected columns become float64
         y = np.asarray(y).astype(int)
         if set(np.unique(y)) != {0, 1}:
             raise ValueError("training labels need both successes and failures")
@@ -43,7 +43,7 @@ class HafClassifier:
         chosen = np.flatnonzero(selector.get_support())
         self.columns_ = np.concatenate([chosen, np.arange(pool, X.shape[1])]).astype(np.int64)
         self.f_scores_ = np.nan_to_num(selector.scores_[chosen])
-        selected = X[:, self.columns_]
+        selected = X[:, self.columns_].astype(np.float64)
         low, high = selected.min(axis=0), selected.max(axis=0)
         span = high - low
         self.scale_min_ = low

@@ -172,12 +172,20 @@ def load_data(directory: Path) -> dict[str, np.ndarray]:
     return {name: np.concatenate(values) for name, values in parts.items()} | {"index": index}
 
 
+def pool_features(pool: FeatureSet, heights: np.ndarray, unknown: np.ndarray, chunk: int = 2000) -> np.ndarray:
+    """The whole pool's features as float32, computed a chunk of HAF features at a time (memory)."""
+    parts = [pool.subset(np.arange(start, min(start + chunk, pool.haf_count))).compute(heights, unknown)[:, : min(chunk, pool.haf_count - start)]
+             .astype(np.float32) for start in range(0, pool.haf_count, chunk)]
+    fixed = FeatureSet.of(np.zeros((0, 4, 4)), np.zeros((0, 4)), pool.bands).compute(heights, unknown).astype(np.float32)
+    return np.hstack(parts + [fixed])
+
+
 def fit(data: dict, seed: int, pool_size: int, selected: int) -> tuple[HafModel, dict]:
     rng = np.random.default_rng(seed)
     rectangles, weights = random_features(pool_size, rng)
     pool = FeatureSet.of(rectangles, weights, symmetry_bands())
     started = time.process_time()
-    X = pool.compute(data["heights"], data["unknown"])
+    X = pool_features(pool, data["heights"], data["unknown"])
     y = data["success"].astype(int)
     classifier = HafClassifier(n_selected=selected, keep_last=len(pool.bands) + len(UNKNOWN_BANDS), random_state=seed)
     classifier.fit(X, y)

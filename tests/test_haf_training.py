@@ -1,0 +1,38 @@
+"""`grasp-daemon train haf`: physics labels for the detector's own candidates, then a model that loads."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from click.testing import CliRunner
+
+from grasp_daemon.cli import main
+from grasp_daemon_plugins.haf.model import load_model
+from grasp_daemon_plugins.haf.training import load_data
+
+
+def test_train_haf_labels_scenes_in_the_simulator_and_writes_a_loadable_model(tmp_path):
+    data, out = tmp_path / "data", tmp_path / "model"
+    arguments = ["train", "haf", "--data", str(data), "--out", str(out), "--scenes", "2", "--candidates-per-segment", "8",
+                 "--workers", "1", "--pool", "300", "--selected", "20"]
+    result = CliRunner().invoke(main, arguments)
+    assert result.exit_code == 0, result.output
+
+    labelled = load_data(data)
+    index = json.loads((data / "data.json").read_text())
+    assert index["spec"]["objects"] == "random:0-399"
+    assert 0 < labelled["success"].sum() < len(labelled["success"]) == index["grasps"]  # both outcomes happen
+    assert labelled["heights"].shape == (index["grasps"], 14, 14)
+
+    model = load_model(out.with_suffix(".npz"))
+    assert model.features.haf_count == 20
+    assert model.metadata["samples"] == index["grasps"]
+    decision = model.decision(labelled["heights"], labelled["unknown"])
+    assert np.mean((decision > 0) == labelled["success"]) > 0.6  # it learned something about its own data
+
+    # --data with a labelled folder refits without simulating again: the same seed gives the same model.
+    again = CliRunner().invoke(main, [*arguments[:5], str(tmp_path / "again"), *arguments[6:]])
+    assert again.exit_code == 0, again.output
+    assert "labelled" not in again.output
+    np.testing.assert_array_equal(load_model(tmp_path / "again.npz").classifier.support_vectors_, model.classifier.support_vectors_)
