@@ -18,8 +18,8 @@ class HafClassifier:
     (symmetry and unknown-share features), then fits an RBF SVM with C and gamma chosen by
     stratified cross-validated grid search (average precision: the top of the ranking matters)."""
 
-    def __init__(self, n_selected: int = 300, keep_last: int = 0, C_grid=(1.0, 10.0, 100.0),
-                 gamma_grid=(0.01, 0.03, 0.1), cv: int = 3, random_state: int = 0):
+    def __init__(self, n_selected: int = 300, keep_last: int = 0, C_grid=(0.3, 1.0, 3.0, 10.0),
+                 gamma_grid=(0.03, 0.1, 0.3), cv: int = 3, random_state: int = 0):
         self.n_selected = n_selected
         self.keep_last = keep_last
         self.C_grid = C_grid
