@@ -50,6 +50,8 @@ class HafModel:
         json_path = npz_path.with_suffix(".json")
         arrays = {"rectangles": self.features.rectangles, "weights": self.features.weights, "bands": self.features.bands}
         arrays.update(self.classifier.arrays())
+        # The decision runs in float32 anyway; float32 support vectors halve the file.
+        arrays["support_vectors"] = arrays["support_vectors"].astype(np.float32)
         npz_path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(npz_path, **arrays)
         json_path.write_text(json.dumps({"format": FORMAT, **self.metadata}, indent=2, sort_keys=True) + "\n")
