@@ -7,12 +7,19 @@ import numpy as np
 from grasp_daemon_plugins.haf.features import (
     WINDOW,
     FeatureSet,
-    brute_force_haf,
-    integral_windows,
     random_features,
-    rectangle_sum,
     symmetry_bands,
 )
+
+
+def brute_force_haf(heights: np.ndarray, rectangles: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The same HAF features by summing the cells directly."""
+    out = np.zeros((len(heights), len(rectangles)))
+    for f in range(len(rectangles)):
+        for (r0, r1, c0, c1), weight in zip(rectangles[f].tolist(), weights[f].tolist()):
+            if weight:
+                out[:, f] += weight * heights[:, r0:r1, c0:c1].sum(axis=(1, 2))
+    return out
 
 
 def test_integral_image_features_equal_brute_force_sums():
@@ -24,8 +31,6 @@ def test_integral_image_features_equal_brute_force_sums():
     computed = features.compute(heights, np.zeros_like(heights, dtype=bool))[:, : features.haf_count]
 
     np.testing.assert_allclose(computed, brute_force_haf(heights, rectangles, weights), atol=1e-9)
-    integral = integral_windows(heights)
-    np.testing.assert_allclose(rectangle_sum(integral, 2, 9, 0, 14), heights[:, 2:9, :].sum(axis=(1, 2)), rtol=1e-6)
 
 
 def test_random_features_are_mostly_balanced_inner_versus_surround():

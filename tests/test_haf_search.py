@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
-from synthetic import TABLE_HEIGHT, Box, segment_scene
+from synthetic import Box, segment_scene
 
 from grasp_daemon.types import GripperLimits
 from grasp_daemon_plugins.haf.search import MAX_SCORE, SearchParams, SegmentSearch, integrated_scores

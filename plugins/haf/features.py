@@ -100,11 +100,6 @@ def integral_windows(heights: np.ndarray) -> np.ndarray:
     return integral
 
 
-def rectangle_sum(integral: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-    """Sum of cells rows [r0, r1) x cols [c0, c1) of each window, from its integral image."""
-    return integral[..., r1, c1] - integral[..., r0, c1] - integral[..., r1, c0] + integral[..., r0, c0]
-
-
 def _rectangle_matrix(rectangles: np.ndarray, weights: np.ndarray) -> scipy.sparse.csr_matrix:
     """(225, F): column f holds feature f's +-weights at its rectangles' four integral corners."""
     count = len(rectangles)
@@ -194,12 +189,3 @@ def symmetry_bands() -> np.ndarray:
             bands.append((r0, r1, 0, b1, b1 + middle, WINDOW))
     return np.asarray(bands, dtype=np.int16)
 
-
-def brute_force_haf(heights: np.ndarray, rectangles: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Reference implementation: the same HAF features by summing the cells directly (for tests)."""
-    out = np.zeros((len(heights), len(rectangles)))
-    for f in range(len(rectangles)):
-        for (r0, r1, c0, c1), weight in zip(rectangles[f].tolist(), weights[f].tolist()):
-            if weight:
-                out[:, f] += weight * heights[:, r0:r1, c0:c1].sum(axis=(1, 2))
-    return out

@@ -70,9 +70,6 @@ class Candidates:
     def __len__(self) -> int:
         return len(self.row)
 
-    def take(self, chosen: np.ndarray) -> "Candidates":
-        return Candidates(*(getattr(self, name)[chosen] for name in self.__dataclass_fields__))
-
 
 @dataclass(frozen=True)
 class GraspGeometry:
