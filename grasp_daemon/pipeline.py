@@ -57,16 +57,19 @@ class Pipeline:
     def perceive(self, frame: Frame) -> PipelineResult:
         """Background, segmentation, detector and filter: the poses to publish, best first.
 
-        Raises :class:`StageFailure` naming the stage that raised.
+        The stages see the frame without its ``scene`` (ground truth a detector must not read);
+        the result keeps the full frame for the executor.  Raises :class:`StageFailure`
+        naming the stage that raised.
         """
         config = self.resolved.config
         latency: dict[str, float] = {}
+        seen = without_ground_truth(frame)
         with _Timed("background", frame, latency):
-            foreground = self.background.apply(frame)
+            foreground = self.background.apply(seen)
         with _Timed("segmentation", frame, latency):
-            segmentation = self.segmenter.segment(frame, foreground)
+            segmentation = self.segmenter.segment(seen, foreground)
         with _Timed("detector", frame, latency):
-            proposed = self.detector.detect(DetectionInput(frame, foreground, segmentation, config.gripper.limits()))
+            proposed = self.detector.detect(DetectionInput(seen, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
             kept, filtered_out = filter_grasps(proposed, config.grasp_filter, config.gripper.max_opening)
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
@@ -94,6 +97,13 @@ class Pipeline:
                 )
             )
         return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
+
+
+def without_ground_truth(frame: Frame) -> Frame:
+    """The frame as a camera would give it: the simulator's ``scene`` is for the executor and the judge only."""
+    if frame.header.scene is None:
+        return frame
+    return replace(frame, header=frame.header.model_copy(update={"scene": None}))
 
 
 class _Timed:

@@ -67,6 +67,11 @@ class SceneObject(_Strict):
     scale: float = Field(default=1.0, gt=0)
     aabb_min: list[float] = Field(min_length=3, max_length=3, description="axis-aligned bounds, base frame")
     aabb_max: list[float] = Field(min_length=3, max_length=3)
+    mass: float | None = Field(default=None, gt=0, description="kg; None: the URDF's")
+    lateral_friction: float | None = Field(default=None, ge=0, description="None: the URDF's")
+    inertia_diagonal: list[float] | None = Field(
+        default=None, min_length=3, max_length=3, description="kg m², in the inertial frame; None: PyBullet's"
+    )
 
 
 class SceneDescription(_Strict):
@@ -345,6 +350,11 @@ class ExecutionResult(_Strict):
     sim_time_s: float = Field(ge=0)
     wall_time_s: float = Field(ge=0)
     executor: str
+    world_after: SceneDescription | None = Field(
+        default=None,
+        description="the described world as the gripper left it (a lifted object taken away, pushed or "
+        "toppled ones where they came to rest, ones knocked off the table gone); None for a segments world",
+    )
 
 
 class StageLatency(_Strict):

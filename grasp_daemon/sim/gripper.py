@@ -30,6 +30,11 @@ One grasp (:meth:`GraspSimulator.execute`):
    ``success_height`` above where it started and still touches both fingers;
    otherwise ``slipped_during_lift`` (also as soon as no finger touches it).
 
+5. For a described world, ``GraspOutcome.world_after`` is the world as the grasp
+   left it once it rests (the hand gone, a lifted object carried away, pushed or
+   toppled objects where they came to rest, objects knocked off the table gone):
+   the camera's next scene, so a grasp has consequences.
+
 Every grasp starts from the same saved state of the world (``saveState`` /
 ``restoreState``, plus dropping PyBullet's contact caches: see ``_restore``),
 so grasps do not disturb one another and the same pose gives the same outcome
@@ -64,7 +69,15 @@ from scipy.spatial import ConvexHull, QhullError
 
 from grasp_daemon.geometry import gripper_rotation, perpendicular_basis, quaternion_from_matrix, unit
 from grasp_daemon.sim.client import GRAVITY, PybulletClient
-from grasp_daemon.sim.scene import PYBULLET_DATA, TABLE_HEIGHT, load_scene_objects, load_table
+from grasp_daemon.sim.scene import (
+    PYBULLET_DATA,
+    TABLE_CENTER_XY,
+    TABLE_HALF_EXTENT_XY,
+    TABLE_HEIGHT,
+    load_scene_objects,
+    load_table,
+    urdf_frame_pose,
+)
 from grasp_daemon.types import (
     ExecutionReason,
     ExecutionResult,
@@ -92,6 +105,10 @@ _SHUT = 1e-4  # m: an opening this small is fully closed
 _GEAR_ERP = 0.5
 _GEAR_FORCE_FACTOR = 20.0
 _TABLE_NAME = "table"
+_CARRIED_AWAY = (5.0, 5.0, 3.0)  # where a lifted object goes while the rest settle after the grasp
+_AFTER_SETTLE_STEPS = 360  # at most 1.5 s of simulated time for the world to rest after a grasp
+_REST_CHECK_STEPS = 12
+_REST_SPEED = 5e-3  # m/s and rad/s together
 _DYNAMIC_FILTER = (1, -1)  # Bullet's collision filter group and mask of dynamic bodies (DefaultFilter, AllFilter)
 
 
@@ -169,6 +186,7 @@ class GraspOutcome:
     lift_height: float | None = None  # how far the grasped object rose, m
     final_opening: float | None = None  # distance between the finger pads at the end, m
     detail: str = ""
+    world_after: SceneDescription | None = None  # a described world as the grasp left it (see execute)
 
     def execution_result(self, pose: GraspPose, executor: str = "pybullet") -> ExecutionResult:
         return ExecutionResult(
@@ -180,6 +198,7 @@ class GraspOutcome:
             sim_time_s=self.sim_time_s,
             wall_time_s=self.wall_time_s,
             executor=executor,
+            world_after=self.world_after,
         )
 
 
@@ -524,6 +543,9 @@ class GraspSimulator(PybulletClient):
         wall_start, cpu_start = time.perf_counter(), time.process_time()
         run = _GraspRun(self, pose)
         reason, name, detail = run.run()
+        world_after = None
+        if self._world == "scene_description" and self._description is not None:
+            world_after = self._world_after(name if reason == "lifted" else None) if run.steps else self._description
         return GraspOutcome(
             success=reason == "lifted",
             reason=reason,
@@ -535,7 +557,43 @@ class GraspSimulator(PybulletClient):
             lift_height=run.lift_height,
             final_opening=run.final_opening,
             detail=detail,
+            world_after=world_after,
         )
+
+    def _world_after(self, lifted: str | None) -> SceneDescription:
+        """The world as the grasp left it, once things rest: the robot carries a lifted object away
+        and the hand leaves; whatever was pushed, toppled or dropped stays where it ends up, and
+        objects off the table are gone.  (The next ``execute`` still starts from the saved state.)"""
+        self._call(pybullet.resetBasePositionAndOrientation, self._hand, _PARK_POSITION, [0, 0, 0, 1])
+        self._call(pybullet.resetBaseVelocity, self._hand, [0, 0, 0], [0, 0, 0])
+        self._call(pybullet.changeConstraint, self._hold, _PARK_POSITION, jointChildFrameOrientation=[0, 0, 0, 1],
+                   maxForce=self.params.gripper.arm_force)
+        if lifted is not None:
+            body = self._objects[lifted].body_id
+            self._call(pybullet.setCollisionFilterGroupMask, body, -1, 0, 0)  # out of the world until _restore
+            self._call(pybullet.resetBasePositionAndOrientation, body, _CARRIED_AWAY, [0, 0, 0, 1])
+        for step in range(1, _AFTER_SETTLE_STEPS + 1):
+            self._call(pybullet.stepSimulation)
+            if step % _REST_CHECK_STEPS == 0 and all(
+                np.linalg.norm(np.concatenate(self._call(pybullet.getBaseVelocity, obj.body_id))) < _REST_SPEED
+                for name, obj in self._objects.items() if name != lifted
+            ):
+                break
+        objects = []
+        for obj in self._description.objects:
+            if obj.name == lifted or obj.name not in self._objects:
+                continue
+            body = self._objects[obj.name].body_id
+            centre = np.asarray(self._call(pybullet.getBasePositionAndOrientation, body)[0])
+            on_table = np.all(np.abs(centre[:2] - TABLE_CENTER_XY) < TABLE_HALF_EXTENT_XY) and centre[2] > self._table_height
+            if not on_table:
+                continue  # knocked off the table
+            position, orientation = urdf_frame_pose(self._client, body)
+            low, high = self._call(pybullet.getAABB, body)
+            objects.append(obj.model_copy(update={
+                "position": position, "orientation": orientation, "aabb_min": list(low), "aabb_max": list(high),
+            }))
+        return self._description.model_copy(update={"objects": objects})
 
 
 

@@ -21,7 +21,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pybullet
@@ -29,6 +29,8 @@ import pybullet_data
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from grasp_daemon.sim.client import GRAVITY, PybulletClient
+from grasp_daemon.sim.meshes import collision_vertices, inertia_diagonal, narrowest_width
+from grasp_daemon.sim.standing import STANDING_COUNT, is_standing, standing_kind, standing_urdf
 from grasp_daemon.types import Intrinsics, SceneDescription, SceneObject
 
 log = logging.getLogger(__name__)
@@ -90,14 +92,39 @@ class CameraSpec(_Spec):
         return Intrinsics(fx=focal, fy=focal, cx=self.width / 2, cy=self.height / 2 - 1)
 
 
+class ObjectSpec(_Spec):
+    """One object of a scene and how it is dropped.  Unset physics keep the URDF's values."""
+
+    urdf: str = Field(description="URDF path relative to pybullet_data, or absolute")
+    scale: float | None = Field(default=None, gt=0, description="globalScaling; None: the scene's global_scaling")
+    mass: float | None = Field(default=None, gt=0, description="kg; None: the URDF's")
+    lateral_friction: float | None = Field(default=None, ge=0, description="None: the URDF's")
+    mesh_inertia: bool = Field(default=False, description="inertia of the collision mesh's hull, not PyBullet's box")
+    drop: Literal["yaw", "random"] = Field(
+        default="yaw", description="yaw: upright as in the URDF, turned about z; random: any orientation"
+    )
+
+
 class SceneSpec(_Spec):
     """Everything that determines a scene: the same spec gives the same scene."""
 
     seed: int = Field(default=0, ge=0)
-    objects: tuple[str, ...] = Field(default=(), description="URDF paths relative to pybullet_data (or absolute)")
-    global_scaling: float = Field(default=DEFAULT_GLOBAL_SCALING, gt=0, description="applied to every object")
+    objects: tuple[str | ObjectSpec, ...] = Field(
+        default=(), description="URDF paths relative to pybullet_data (or absolute), or ObjectSpecs"
+    )
+    spares: tuple[str | ObjectSpec, ...] = Field(
+        default=(), description="dropped in order in place of objects that come to rest wider than max_rest_width"
+    )
+    global_scaling: float = Field(default=DEFAULT_GLOBAL_SCALING, gt=0, description="for objects without a scale")
     placement_half_extent: tuple[float, float] = Field(
         default=(0.18, 0.24), description="objects are dropped within table centre ± this (x, y), m"
+    )
+    clearance: float = Field(default=_CLEARANCE, ge=0, description="gap kept to the others when dropped, m (0: may touch)")
+    stack_when_full: bool = Field(
+        default=False, description="an object with no free spot on the table is dropped onto the others"
+    )
+    max_rest_width: float | None = Field(
+        default=None, gt=0, description="an object whose narrowest horizontal width at rest exceeds this is replaced, m"
     )
     camera: CameraSpec = CameraSpec()
 
@@ -106,6 +133,15 @@ class SceneSpec(_Spec):
         if any(not 0 < half <= limit for half, limit in zip(self.placement_half_extent, TABLE_HALF_EXTENT_XY)):
             raise ValueError(f"placement_half_extent must be positive and within the table's {TABLE_HALF_EXTENT_XY}")
         return self
+
+    def entries(self) -> list[ObjectSpec]:
+        """The objects then the spares, each as an ObjectSpec with its scale set."""
+        return [
+            (entry if isinstance(entry, ObjectSpec) else ObjectSpec(urdf=entry)).model_copy(
+                update={"scale": (entry.scale if isinstance(entry, ObjectSpec) else None) or self.global_scaling}
+            )
+            for entry in (*self.objects, *self.spares)
+        ]
 
     @classmethod
     def from_object_spec(cls, object_spec: str, count: int, seed: int, **fields: Any) -> "SceneSpec":
@@ -141,8 +177,19 @@ def _parse_path_part(part: str) -> str:
     return part
 
 
+def _parse_standing_part(part: str) -> list[str]:
+    body = part.removeprefix("standing:")
+    bounds = body.split("-")
+    if len(bounds) > 2 or not all(bound.isdigit() for bound in bounds):
+        raise ValueError(f"object spec part {part!r}: expected standing:N or standing:N-M with integers N <= M")
+    first, last = int(bounds[0]), int(bounds[-1])
+    if first > last or last >= STANDING_COUNT:
+        raise ValueError(f"object spec part {part!r}: standing shapes go from 0 to {STANDING_COUNT - 1}, N <= M")
+    return [standing_urdf(index) for index in range(first, last + 1)]
+
+
 def parse_object_spec(spec: str) -> list[str]:
-    """The sorted, duplicate-free URDF paths an object SPEC names, e.g. ``random:0-9,random:20,duck_vhacd.urdf``."""
+    """The sorted, duplicate-free URDF paths an object SPEC names, e.g. ``random:0-9,random:20,standing:0-39,duck_vhacd.urdf``."""
     urdfs: set[str] = set()
     for raw_part in spec.split(","):
         part = raw_part.strip()
@@ -150,6 +197,8 @@ def parse_object_spec(spec: str) -> list[str]:
             raise ValueError(f"object spec {spec!r}: empty part (stray comma?)")
         if part.startswith("random:"):
             urdfs.update(_parse_random_part(part))
+        elif part.startswith("standing:"):
+            urdfs.update(_parse_standing_part(part))
         else:
             urdfs.add(_parse_path_part(part))
     return sorted(urdfs)
@@ -169,7 +218,18 @@ def object_label(urdf: str) -> str:
     path = Path(urdf)
     if path.parent.parent.name == "random_urdfs":
         return f"random_urdfs/{path.stem}"
+    if is_standing(urdf):
+        return f"standing/{path.stem}"
     return path.stem
+
+
+def object_category(urdf: str) -> str:
+    """``random_urdfs``, ``standing/cylinder`` (``bottle``, ``box``), or the file stem of another URDF."""
+    if Path(urdf).parent.parent.name == "random_urdfs":
+        return "random_urdfs"
+    if is_standing(urdf):
+        return f"standing/{standing_kind(urdf)}"
+    return Path(urdf).stem
 
 
 def unique_object_names(urdfs: tuple[str, ...] | list[str]) -> list[str]:
@@ -217,20 +277,76 @@ class Rendering:
 @dataclass(frozen=True)
 class _Body:
     name: str
-    urdf: str
+    entry: ObjectSpec  # its scale set
     body_id: int
+    mass: float | None = None  # what was applied; None: the URDF's
+    lateral_friction: float | None = None
+    inertia: tuple[float, float, float] | None = None
+
+    @property
+    def urdf(self) -> str:
+        return self.entry.urdf
 
 
 def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
 
+def _random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """Uniform over all orientations (Shoemake)."""
+    u1, u2, u3 = rng.uniform(0.0, 1.0, 3)
+    a, b = math.sqrt(1 - u1), math.sqrt(u1)
+    return (a * math.sin(2 * math.pi * u2), a * math.cos(2 * math.pi * u2), b * math.sin(2 * math.pi * u3), b * math.cos(2 * math.pi * u3))
+
+
+def apply_dynamics(client: int, body_id: int, mass: float | None, lateral_friction: float | None,
+                   inertia: tuple[float, float, float] | list[float] | None) -> None:
+    """Give a loaded body its mass, friction and inertia (the unset ones keep the URDF's)."""
+    update: dict[str, Any] = {}
+    if mass is not None:
+        update["mass"] = mass
+    if lateral_friction is not None:
+        update["lateralFriction"] = lateral_friction
+    if inertia is not None:
+        update["localInertiaDiagonal"] = list(inertia)
+    if update:
+        pybullet.changeDynamics(body_id, -1, physicsClientId=client, **update)
+
+
+def urdf_frame_pose(client: int, body_id: int) -> tuple[list[float], list[float]]:
+    """Pose of the body's URDF base-link frame (PyBullet reports its inertial frame)."""
+    com_position, com_orientation = pybullet.getBasePositionAndOrientation(body_id, physicsClientId=client)
+    inertial_position, inertial_orientation = pybullet.getDynamicsInfo(body_id, -1, physicsClientId=client)[3:5]
+    to_link = pybullet.invertTransform(inertial_position, inertial_orientation)
+    position, orientation = pybullet.multiplyTransforms(com_position, com_orientation, *to_link)
+    return list(position), list(orientation)
+
+
+def set_urdf_frame_pose(client: int, body_id: int, position, orientation) -> None:
+    """Place a body by its URDF base-link frame, at rest."""
+    inertial_position, inertial_orientation = pybullet.getDynamicsInfo(body_id, -1, physicsClientId=client)[3:5]
+    com_position, com_orientation = pybullet.multiplyTransforms(position, orientation, inertial_position, inertial_orientation)
+    pybullet.resetBasePositionAndOrientation(body_id, com_position, com_orientation, physicsClientId=client)
+    pybullet.resetBaseVelocity(body_id, [0, 0, 0], [0, 0, 0], physicsClientId=client)
+
+
+def resting_width(client: int, body_id: int, urdf: str, scale: float) -> float | None:
+    """Narrowest horizontal width of the body as it lies (its collision hull seen from above), m."""
+    vertices = collision_vertices(_urdf_path(urdf), scale)
+    if vertices is None:
+        return None
+    position, orientation = urdf_frame_pose(client, body_id)
+    rotation = np.asarray(pybullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+    return narrowest_width((vertices @ rotation.T + position)[:, :2])
+
+
 class TabletopScene(PybulletClient):
     """The table, the objects of a ``SceneSpec`` at rest on it, and the spec's camera.
 
     Construction drops the objects and simulates until they rest; afterwards the
-    scene only changes through ``remove_object``.  Call ``close`` (or use it as a
-    context manager) to free the PyBullet client.
+    scene changes through ``remove_object`` and ``apply_world`` (the world as a
+    grasp left it).  Call ``close`` (or use it as a context manager) to free the
+    PyBullet client.
     """
 
     def __init__(self, spec: SceneSpec):
@@ -262,24 +378,48 @@ class TabletopScene(PybulletClient):
     # -- placing objects ---------------------------------------------------------------
 
     def _drop_objects(self, rng: np.random.Generator) -> None:
-        pending = list(zip(unique_object_names(self.spec.objects), self.spec.objects))
+        entries = self.spec.entries()
+        named = list(zip(unique_object_names([entry.urdf for entry in entries]), entries))
+        wanted = len(self.spec.objects)
+        pending, spares = named[:wanted], named[wanted:]
         for _ in range(_PLACEMENT_ROUNDS):
-            for name, urdf in pending:
-                body = self._place(name, urdf, rng)
+            for name, entry in pending:
+                body = self._place(name, entry, rng)
                 if body is not None:
                     self._bodies.append(body)
             self._settle()
-            pending = [(body.name, body.urdf) for body in self._remove_fallen()]
+            pending = [(body.name, body.entry) for body in self._remove_fallen()]
+            for body in self._remove_too_wide():
+                if spares:
+                    pending.append(spares.pop(0))
             if not pending:
                 return
         log.warning("scene seed %d: left out %s (fell off the table %d times)", self.spec.seed,
                     ", ".join(name for name, _ in pending), _PLACEMENT_ROUNDS)
 
-    def _place(self, name: str, urdf: str, rng: np.random.Generator) -> _Body | None:
-        """Load one object at a random free spot just above the table, or None if there is none."""
-        yaw = rng.uniform(-math.pi, math.pi)
-        orientation = _yaw_quaternion(yaw)
-        body_id = self._call(pybullet.loadURDF, urdf, [0.0, 0.0, 0.0], orientation, globalScaling=self.spec.global_scaling)
+    def _remove_too_wide(self) -> list[_Body]:
+        """Take out the objects that lie wider than ``max_rest_width`` in every horizontal direction."""
+        limit = self.spec.max_rest_width
+        if limit is None:
+            return []
+        too_wide = [
+            body for body in self._bodies
+            if (width := resting_width(self._client, body.body_id, body.urdf, body.entry.scale)) is not None and width > limit
+        ]
+        for body in too_wide:
+            log.info("scene seed %d: %s rests wider than %.3f m, replaced", self.spec.seed, body.name, limit)
+            self._call(pybullet.removeBody, body.body_id)
+            self._bodies.remove(body)
+        return too_wide
+
+    def _place(self, name: str, entry: ObjectSpec, rng: np.random.Generator) -> _Body | None:
+        """Load one object at a random free spot just above the table (or, with ``stack_when_full``,
+        above the others), or None if there is none."""
+        orientation = _random_quaternion(rng) if entry.drop == "random" else _yaw_quaternion(rng.uniform(-math.pi, math.pi))
+        body_id = self._call(pybullet.loadURDF, entry.urdf, [0.0, 0.0, 0.0], orientation, globalScaling=entry.scale)
+        inertia = inertia_diagonal(_urdf_path(entry.urdf), entry.scale, entry.mass or self._call(pybullet.getDynamicsInfo, body_id, -1)[0]) if entry.mesh_inertia else None
+        apply_dynamics(self._client, body_id, entry.mass, entry.lateral_friction, inertia)
+        body = _Body(name, entry, body_id, entry.mass, entry.lateral_friction, inertia)
         # Height of the lowest point under the inertial frame, which is what resetBasePositionAndOrientation moves.
         com = self._call(pybullet.getBasePositionAndOrientation, body_id)[0]
         drop_z = TABLE_HEIGHT + _DROP_GAP + com[2] - self._call(pybullet.getAABB, body_id)[0][2]
@@ -287,8 +427,14 @@ class TabletopScene(PybulletClient):
         for _ in range(_PLACEMENT_ATTEMPTS):
             x, y = rng.uniform(centre - half, centre + half)
             self._call(pybullet.resetBasePositionAndOrientation, body_id, [x, y, drop_z], orientation)
-            if not any(self._call(pybullet.getClosestPoints, body_id, other.body_id, _CLEARANCE) for other in self._bodies):
-                return _Body(name, urdf, body_id)
+            if not any(self._call(pybullet.getClosestPoints, body_id, other.body_id, self.spec.clearance) for other in self._bodies):
+                return body
+        if self.spec.stack_when_full and self._bodies:
+            # Onto the pile: above every other object, where it falls and leans on them.
+            top = max(self._call(pybullet.getAABB, other.body_id)[1][2] for other in self._bodies)
+            x, y = rng.uniform(centre - half, centre + half)
+            self._call(pybullet.resetBasePositionAndOrientation, body_id, [x, y, drop_z + top - TABLE_HEIGHT], orientation)
+            return body
         self._call(pybullet.removeBody, body_id)
         log.warning("scene seed %d: no free spot for %s, left out", self.spec.seed, name)
         return None
@@ -328,18 +474,10 @@ class TabletopScene(PybulletClient):
     def object_names(self) -> tuple[str, ...]:
         return tuple(body.name for body in self._bodies)
 
-    def _urdf_frame(self, body_id: int) -> tuple[list[float], list[float]]:
-        """Pose of the body's URDF base-link frame (PyBullet reports its inertial frame)."""
-        com_position, com_orientation = self._call(pybullet.getBasePositionAndOrientation, body_id)
-        inertial_position, inertial_orientation = self._call(pybullet.getDynamicsInfo, body_id, -1)[3:5]
-        to_link = self._call(pybullet.invertTransform, inertial_position, inertial_orientation)
-        position, orientation = self._call(pybullet.multiplyTransforms, com_position, com_orientation, *to_link)
-        return list(position), list(orientation)
-
     def scene_description(self) -> SceneDescription:
         objects = []
         for body in self._bodies:
-            position, orientation = self._urdf_frame(body.body_id)
+            position, orientation = urdf_frame_pose(self._client, body.body_id)
             low, high = self._call(pybullet.getAABB, body.body_id)
             objects.append(
                 SceneObject(
@@ -347,12 +485,30 @@ class TabletopScene(PybulletClient):
                     urdf=body.urdf,
                     position=position,
                     orientation=orientation,
-                    scale=self.spec.global_scaling,
+                    scale=body.entry.scale,
                     aabb_min=list(low),
                     aabb_max=list(high),
+                    mass=body.mass,
+                    lateral_friction=body.lateral_friction,
+                    inertia_diagonal=None if body.inertia is None else list(body.inertia),
                 )
             )
         return SceneDescription(seed=self.spec.seed, table_height=TABLE_HEIGHT, objects=objects)
+
+    def apply_world(self, description: SceneDescription) -> list[str]:
+        """Make the scene the world a grasp left (``ExecutionResult.world_after``): objects it lists
+        move to its poses, the others leave the table (lifted, or knocked off).  The names that left."""
+        wanted = {obj.name: obj for obj in description.objects}
+        gone = [body for body in self._bodies if body.name not in wanted]
+        for body in gone:
+            self._call(pybullet.removeBody, body.body_id)
+            self._bodies.remove(body)
+        for body in self._bodies:
+            obj = wanted[body.name]
+            set_urdf_frame_pose(self._client, body.body_id, obj.position, obj.orientation)
+        self._settle()
+        fallen = self._remove_fallen()
+        return [body.name for body in gone + fallen]
 
     def remove_object(self, name: str) -> None:
         """Take an object out of the scene (it was picked up); the rest settle again."""
@@ -430,14 +586,16 @@ def load_table(client: int) -> int:
 
 
 def load_scene_objects(client: int, description: SceneDescription) -> dict[str, int]:
-    """Load a description's objects into a PyBullet client at their poses; name -> body id.
+    """Load a description's objects into a PyBullet client at their poses and with their physics; name -> body id.
 
     ``SceneObject.position``/``orientation`` are the URDF base-link frame, which is
     what ``loadURDF`` places (PyBullet then reports the inertial frame).
     """
-    return {
-        obj.name: pybullet.loadURDF(
+    bodies = {}
+    for obj in description.objects:
+        body_id = pybullet.loadURDF(
             _urdf_path(obj.urdf), obj.position, obj.orientation, globalScaling=obj.scale, physicsClientId=client
         )
-        for obj in description.objects
-    }
+        apply_dynamics(client, body_id, obj.mass, obj.lateral_friction, obj.inertia_diagonal)
+        bodies[obj.name] = body_id
+    return bodies
