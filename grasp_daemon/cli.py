@@ -186,34 +186,77 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
 
 
 @main.command()
-@click.option("--detector", required=True, help="detector plugin to benchmark")
+@click.option("--detector", default=None, help="detector plugin to benchmark")
+@click.option("--detectors", default=None, help="several, comma-separated (same scenes and seeds for each), e.g. pca,blind")
+@click.option("--scenario", "scenarios", default="sparse", show_default=True,
+              help="scenario preset(s), comma-separated: sparse, clutter, standing, isolated")
 @click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help=f"daemon config for the other stages and params (default: {DEFAULT_CONFIG} if present)")
-@click.option("--objects", "object_spec", required=True, help="object SPEC: random:0-399, random:400-999, or URDF names")
-@click.option("--scenes", default=20, show_default=True, type=click.IntRange(1))
-@click.option("--objects-per-scene", default=3, show_default=True, type=click.IntRange(1, 20))
+@click.option("--objects", "object_spec", default="random:0-399", show_default=True,
+              help="object SPEC: random:0-399, standing:0-39, or URDF names (tune only on random:0-399 and standing:0-39)")
+@click.option("--scenes", default=100, show_default=True, type=click.IntRange(1))
+@click.option("--objects-per-scene", default=None, type=click.IntRange(1, 20), help="override the scenario's count")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--max-attempts", default=3, show_default=True, type=click.IntRange(1), help="attempts per object")
 @click.option("--width", default=320, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--height", default=240, show_default=True, type=click.IntRange(16, 4096))
-@click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report here")
-def benchmark(detector, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height, json_out) -> None:
-    """Clear simulated tables with the real pipeline and the PyBullet gripper; report success and latency."""
-    from grasp_daemon.benchmark import Benchmark, format_table, write_report
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1), help="worker processes, whole scenes each")
+@click.option("--graspable", "fill_graspable", is_flag=True,
+              help="run the graspable search for these scenes (cached on disk) and report the ceiling")
+@click.option("--cache", "cache_dir", default=None, type=click.Path(file_okay=False, path_type=Path),
+              help="graspable cache directory (default: ~/.cache/grasp-daemon/graspable)")
+@click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report(s) here")
+@click.option("--markdown", "markdown_out", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="write the comparison table here")
+@click.option("--docs", "docs_out", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="replace the judge section of this Markdown file (docs/benchmarks.md) with the comparison")
+def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts,
+              width, height, workers, fill_graspable, cache_dir, json_out, markdown_out, docs_out) -> None:
+    """Clear simulated tables with the real pipeline and the PyBullet gripper; report per-object rates and latency."""
+    from grasp_daemon.benchmark import (
+        Benchmark, comparison_markdown, format_table, graspable_ceiling, replace_docs_section, write_reports,
+    )
+    from grasp_daemon.sim.graspable import default_cache_dir
 
+    names = [name.strip() for name in ",".join(filter(None, [detector, detectors])).split(",") if name.strip()]
+    scenario_names = [name.strip() for name in scenarios.split(",") if name.strip()]
+    if not names and not fill_graspable:
+        raise click.UsageError("name a detector (--detector NAME or --detectors a,b) or ask for --graspable")
     if config_path is None and Path(DEFAULT_CONFIG).exists():
         config_path = DEFAULT_CONFIG
-    config = _config_or_defaults(config_path).model_copy(update={"detector": detector, "executor": "pybullet"})
+    base = _config_or_defaults(config_path).model_copy(update={"executor": "pybullet"})
     try:
-        runner = Benchmark(config, object_spec, scenes, objects_per_scene, seed, max_attempts, width, height,
-                           source=config_path or "<defaults>")
-    except ValueError as exc:  # a bad object SPEC
+        runners = {
+            (scenario, name): Benchmark(base.model_copy(update={"detector": name}), object_spec, scenes, seed, max_attempts,
+                                        scenario, objects_per_scene, width, height, workers, source=config_path or "<defaults>")
+            for scenario in scenario_names for name in names
+        }
+        ceilings = {
+            scenario: graspable_ceiling(base, scenario, object_spec, scenes, seed, objects_per_scene, cache_dir or default_cache_dir(),
+                                        compute=fill_graspable, workers=workers, progress=True, source=config_path or "<defaults>")
+            for scenario in scenario_names
+        }
+    except ValueError as exc:  # a bad object SPEC, scenario or config
         raise click.ClickException(str(exc)) from None
-    report = runner.run(progress=True)
-    click.echo(format_table(report))
+    reports = []
+    for (scenario, name), runner in runners.items():
+        ceiling = ceilings[scenario]
+        report = runner.run(progress=True, graspable=None if ceiling is None else ceiling.verdicts)
+        click.echo(format_table(report) + "\n")
+        reports.append(report)
+    table = comparison_markdown(reports, {s: c.rates for s, c in ceilings.items() if c is not None}, scenario_names)
+    click.echo(table)
     if json_out is not None:
-        write_report(report, json_out)
+        write_reports(reports, json_out)
         click.echo(f"wrote {json_out}", err=True)
+    if markdown_out is not None:
+        markdown_out.write_text(table)
+        click.echo(f"wrote {markdown_out}", err=True)
+    if docs_out is not None:
+        command = " ".join(["grasp-daemon", *sys.argv[1:]]) if sys.argv else "grasp-daemon benchmark"
+        section = f"Generated by `{command}`.\n\n{table}"
+        docs_out.write_text(replace_docs_section(docs_out.read_text() if docs_out.exists() else "", section))
+        click.echo(f"wrote the judge section of {docs_out}", err=True)
 
 
 @main.group()

@@ -536,15 +536,16 @@ class GraspSimulator(PybulletClient):
 
     # -- one grasp ---------------------------------------------------------------------
 
-    def execute(self, pose: GraspPose) -> GraspOutcome:
-        """Simulate one grasp from the saved start state of the world."""
+    def execute(self, pose: GraspPose, report_world: bool = True) -> GraspOutcome:
+        """Simulate one grasp from the saved start state of the world (``report_world=False``: skip
+        settling the world afterwards for ``world_after``, when only the outcome matters)."""
         if self._state_id < 0:
             raise RuntimeError("no world loaded: call load_scene or load_segments first")
         wall_start, cpu_start = time.perf_counter(), time.process_time()
         run = _GraspRun(self, pose)
         reason, name, detail = run.run()
         world_after = None
-        if self._world == "scene_description" and self._description is not None:
+        if report_world and self._world == "scene_description" and self._description is not None:
             world_after = self._world_after(name if reason == "lifted" else None) if run.steps else self._description
         return GraspOutcome(
             success=reason == "lifted",

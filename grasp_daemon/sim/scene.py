@@ -332,7 +332,7 @@ def set_urdf_frame_pose(client: int, body_id: int, position, orientation) -> Non
 
 def resting_width(client: int, body_id: int, urdf: str, scale: float) -> float | None:
     """Narrowest horizontal width of the body as it lies (its collision hull seen from above), m."""
-    vertices = collision_vertices(_urdf_path(urdf), scale)
+    vertices = collision_vertices(urdf_path(urdf), scale)
     if vertices is None:
         return None
     position, orientation = urdf_frame_pose(client, body_id)
@@ -417,7 +417,7 @@ class TabletopScene(PybulletClient):
         above the others), or None if there is none."""
         orientation = _random_quaternion(rng) if entry.drop == "random" else _yaw_quaternion(rng.uniform(-math.pi, math.pi))
         body_id = self._call(pybullet.loadURDF, entry.urdf, [0.0, 0.0, 0.0], orientation, globalScaling=entry.scale)
-        inertia = inertia_diagonal(_urdf_path(entry.urdf), entry.scale, entry.mass or self._call(pybullet.getDynamicsInfo, body_id, -1)[0]) if entry.mesh_inertia else None
+        inertia = inertia_diagonal(urdf_path(entry.urdf), entry.scale, entry.mass or self._call(pybullet.getDynamicsInfo, body_id, -1)[0]) if entry.mesh_inertia else None
         apply_dynamics(self._client, body_id, entry.mass, entry.lateral_friction, inertia)
         body = _Body(name, entry, body_id, entry.mass, entry.lateral_friction, inertia)
         # Height of the lowest point under the inertial frame, which is what resetBasePositionAndOrientation moves.
@@ -566,7 +566,7 @@ class TabletopScene(PybulletClient):
 # -- loading a described scene into another client (the grasp simulator's) ---------------
 
 
-def _urdf_path(urdf: str) -> str:
+def urdf_path(urdf: str) -> str:
     path = Path(urdf)
     return str(path if path.is_absolute() else PYBULLET_DATA / path)
 
@@ -577,7 +577,7 @@ def load_table(client: int) -> int:
     Turned 90° so the long side runs left-right in front of the robot.
     """
     return pybullet.loadURDF(
-        _urdf_path(TABLE_URDF),
+        urdf_path(TABLE_URDF),
         [*TABLE_CENTER_XY, 0.0],
         _yaw_quaternion(math.pi / 2),
         useFixedBase=True,
@@ -594,7 +594,7 @@ def load_scene_objects(client: int, description: SceneDescription) -> dict[str, 
     bodies = {}
     for obj in description.objects:
         body_id = pybullet.loadURDF(
-            _urdf_path(obj.urdf), obj.position, obj.orientation, globalScaling=obj.scale, physicsClientId=client
+            urdf_path(obj.urdf), obj.position, obj.orientation, globalScaling=obj.scale, physicsClientId=client
         )
         apply_dynamics(client, body_id, obj.mass, obj.lateral_friction, obj.inertia_diagonal)
         bodies[obj.name] = body_id
