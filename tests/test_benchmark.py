@@ -1,65 +1,196 @@
-"""The benchmark clears real simulated tables with the daemon's pipeline and writes the promised JSON."""
+"""The benchmark clears real simulated tables with the daemon's pipeline; its figures are per object placed."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
-from grasp_daemon.benchmark import scene_seeds, wilson_interval
+import numpy as np
+import pytest
+from click.testing import CliRunner
 
-REQUIRED = {
-    "detector", "objects", "scenes", "seed", "attempts", "first_attempt_success_rate", "success_rate",
-    "success_rate_ci95", "clearance_rate", "attempts_per_object", "latency_ms", "peak_rss_mb", "failures",
-}
+from grasp_daemon.benchmark import (
+    DOCS_BEGIN,
+    DOCS_END,
+    Benchmark,
+    ObjectOutcome,
+    graspable_ceiling,
+    object_rates,
+    replace_docs_section,
+    scene_seeds,
+    wilson_interval,
+)
+from grasp_daemon.cli import main
+from grasp_daemon.config import DaemonConfig, resolve
+from grasp_daemon.pipeline import Pipeline
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.protocol import decode_frame
+from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.stages import Detector
+from grasp_daemon.types import DetectionInput, GraspPose
 
-
-def run_benchmark(tmp_path, name: str, objects: str) -> dict:
-    out = tmp_path / f"{name}.json"
-    run = subprocess.run(
-        [sys.executable, "-m", "grasp_daemon.cli", "--log-level", "warning", "benchmark", "--detector", "pca",
-         "--objects", objects, "--scenes", "2", "--objects-per-scene", "2", "--seed", "3",
-         "--max-attempts", "2", "--json", str(out)],
-        capture_output=True, text=True, timeout=300,
-    )
-    assert run.returncode == 0, run.stderr
-    assert "success rate" in run.stdout
-    return json.loads(out.read_text())
-
-
-def test_benchmark_writes_every_field_and_repeats_with_the_same_seed(tmp_path):
-    first = run_benchmark(tmp_path, "first", "random:0-399")
-    assert REQUIRED <= set(first)
-    assert first["detector"] == "pca" and first["scenes"] == 2 and first["seed"] == 3
-    assert first["attempts"] >= 1
-    assert 0 <= first["success_rate"] <= 1 and 0 <= first["first_attempt_success_rate"] <= 1
-    low, high = first["success_rate_ci95"]
-    assert low <= first["success_rate"] <= high
-    for stage in ("segmentation", "detector", "executor", "total"):
-        assert set(first["latency_ms"][stage]) == {"p50", "p95", "max"}
-    assert first["peak_rss_mb"] > 0
-    attempts_by_reason = sum(first["failures"].values())
-    assert attempts_by_reason >= first["attempts"] - first["successes"]
-    second = run_benchmark(tmp_path, "second", "random:0-399")
-    outcome = ("attempts", "successes", "success_rate", "first_attempt_success_rate", "clearance_rate", "failures")
-    assert {k: first[k] for k in outcome} == {k: second[k] for k in outcome}
+SMALL_CAMERA = CameraSpec(width=320, height=240)
 
 
-def test_benchmark_refuses_a_bad_object_spec(tmp_path):
-    run = subprocess.run(
-        [sys.executable, "-m", "grasp_daemon.cli", "benchmark", "--detector", "pca", "--objects", "random:12-x"],
-        capture_output=True, text=True, timeout=120,
-    )
-    assert run.returncode != 0 and "random:12-x" in run.stderr
+def cli(*args: str):
+    """The real CLI, in this process (no interpreter start-up per call)."""
+    return CliRunner().invoke(main, ["--log-level", "warning", *args])
+
+
+# -- the rates, from outcomes made by hand ------------------------------------------------
+
+
+def test_every_rate_counts_the_objects_placed_not_the_objects_attempted():
+    placed = [
+        (1, ObjectOutcome("a", "random_urdfs", proposed=True, attempts=1, first_attempt="lifted", fate="lifted")),
+        (1, ObjectOutcome("b", "random_urdfs", proposed=True, attempts=2, first_attempt="slipped_during_lift", fate="lifted")),
+        (1, ObjectOutcome("c", "random_urdfs", proposed=False)),  # the detector never proposed for it
+        (2, ObjectOutcome("d", "standing/box", proposed=True, attempts=3, first_attempt="collision_on_approach",
+                          fate="knocked_off_table")),
+    ]
+    rates = object_rates(placed, graspable={1: {"a": True, "b": True, "c": True}, 2: {"d": False}})
+    assert rates.objects == 4
+    assert rates.first_attempt_success_rate == 0.25  # 1 of 4 placed (1 of 3 attempted would be 0.3333)
+    assert rates.lifted_per_object == 0.5
+    assert rates.abstention_rate == 0.25
+    assert (rates.attempts, rates.successes, rates.success_rate) == (6, 2, 0.3333)
+    assert rates.attempts_per_lifted == 3.0
+    assert rates.knocked_off == 1
+    assert rates.graspable_rate == 0.75
+    assert rates.normalised_first_attempt == 0.3333  # 1 first-attempt lift of 3 graspable objects
+    assert rates.first_attempt_ci95 == wilson_interval(1, 4) == (0.0456, 0.6994)
+
+
+def test_without_every_verdict_there_is_no_normalised_figure():
+    placed = [(1, ObjectOutcome("a", "random_urdfs", proposed=True, attempts=1, first_attempt="lifted", fate="lifted"))]
+    rates = object_rates(placed, graspable={1: {"other": True}})
+    assert rates.graspable_rate is None and rates.normalised_first_attempt is None
 
 
 def test_scene_seeds_are_fixed_numbers():
-    assert scene_seeds(0, 3) == scene_seeds(0, 3)
+    assert scene_seeds(0, 3) == [3757552657, 673228719, 3241444873]
     assert len(set(scene_seeds(0, 50))) == 50
 
 
-def test_wilson_interval_brackets_the_rate():
+def test_wilson_interval_pinned_values():
     assert wilson_interval(0, 0) == (0.0, 1.0)
-    low, high = wilson_interval(8, 10)
-    assert low < 0.8 < high and high < 1
-    assert wilson_interval(10, 10)[1] == 1.0
+    assert wilson_interval(8, 10) == (0.4902, 0.9433)
+    assert wilson_interval(0, 10) == (0.0, 0.2775)
+    assert wilson_interval(10, 10) == (0.7225, 1.0)
+
+
+def test_docs_section_replaces_only_the_judge_block():
+    text = f"# Benchmarks\n\n## pca\nkeep me\n\n{DOCS_BEGIN}\nold table\n{DOCS_END}\n\n## haf\nkeep me too\n"
+    updated = replace_docs_section(text, "new table")
+    assert updated == f"# Benchmarks\n\n## pca\nkeep me\n\n{DOCS_BEGIN}\nnew table\n{DOCS_END}\n\n## haf\nkeep me too\n"
+    assert replace_docs_section("# B\n", "t") == f"# B\n\n{DOCS_BEGIN}\nt\n{DOCS_END}\n"
+
+
+# -- the judge's ground truth stays out of the detector ------------------------------------
+
+
+class _Recorder(Detector):
+    """A real detector stage that keeps what it was handed and proposes nothing."""
+
+    name = "recorder"
+
+    def __init__(self):
+        self.seen: list[DetectionInput] = []
+
+    def detect(self, inputs: DetectionInput) -> list[GraspPose]:
+        self.seen.append(inputs)
+        return []
+
+
+def test_the_detector_gets_the_frame_without_the_simulators_scene():
+    resolved = resolve(DaemonConfig(detector="pca", executor="publish"), registered_stages(make_plugin_manager()), "<test>")
+    pipeline = Pipeline.build(resolved)
+    recorder = _Recorder()
+    pipeline.detector = recorder
+    with TabletopScene(SceneSpec.from_object_spec("random:0-399", 2, 4, camera=SMALL_CAMERA)) as scene:
+        description = scene.scene_description()
+        frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, description))
+    assert frame.header.scene == description  # the wire carries it ...
+    result = pipeline.perceive(frame)
+    assert recorder.seen[0].frame.header.scene is None  # ... the detector does not get it
+    assert recorder.seen[0].frame.header.frame_id == 1 and recorder.seen[0].frame.depth is frame.depth
+    assert result.frame.header.scene == description  # the executor still does
+
+
+# -- whole runs --------------------------------------------------------------------------
+
+
+def test_a_pinned_run_with_a_failure_and_an_abstention():
+    """Sparse scenes, seed 2: pca lifts 3 of 6 objects at the first attempt, fails on 2, never proposes for 1."""
+    report = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=2, seed=2,
+                       max_attempts=2, scenario="sparse").run()
+    assert report.scenario == "sparse" and report.objects_total == 6
+    assert report.first_attempt_success_rate == pytest.approx(PINNED["first"])
+    assert report.lifted_per_object == pytest.approx(PINNED["lifted"])
+    assert report.abstention_rate == pytest.approx(PINNED["abstention"])
+    assert (report.attempts, report.successes) == PINNED["attempts"]
+    assert report.failures == PINNED["failures"]
+    assert report.by_category["random_urdfs"].objects == 6
+    assert report.graspable_rate is None  # nothing cached for these seeds
+
+
+# Over the 5 attempted objects the first-attempt rate would read 0.6: it is 3 of the 6 placed.
+PINNED = {"first": 0.5, "lifted": 0.5, "abstention": 0.1667, "attempts": (5, 3),
+          "failures": {"collision_on_approach": 2, "knocked_off_table": 0, "never_proposed": 1}}
+
+
+def test_blind_and_pca_compared_on_the_same_scenes_in_one_json_and_table(tmp_path):
+    out, docs = tmp_path / "runs.json", tmp_path / "benchmarks.md"
+    docs.write_text(f"# Benchmarks\n\n## other\nkept\n\n{DOCS_BEGIN}\nstale\n{DOCS_END}\n")
+    run = cli("benchmark", "--detectors", "pca,blind", "--scenario", "isolated", "--scenes", "2", "--seed", "5",
+              "--max-attempts", "1", "--workers", "1", "--cache", str(tmp_path / "cache"), "--json", str(out),
+              "--docs", str(docs))
+    assert run.exit_code == 0, run.output
+    reports = json.loads(out.read_text())
+    assert [(r["detector"], r["scenario"], r["objects_total"]) for r in reports] == [("pca", "isolated", 2), ("blind", "isolated", 2)]
+    text = docs.read_text()
+    assert "## other\nkept" in text and "stale" not in text
+    assert "| isolated | `pca` |" in text and "| isolated | `blind` |" in text
+
+
+def test_benchmark_refuses_a_bad_object_spec_and_an_unknown_scenario():
+    run = cli("benchmark", "--detector", "pca", "--objects", "random:12-x")
+    assert run.exit_code != 0 and "random:12-x" in run.output
+    run = cli("benchmark", "--detector", "pca", "--scenario", "crowded")
+    assert run.exit_code != 0 and "unknown scenario 'crowded'" in run.output
+
+
+def test_graspable_cache_is_filled_once_and_read_back(tmp_path):
+    config = DaemonConfig(detector="pca", executor="pybullet")
+    args = dict(scenario="isolated", object_spec="random:0-399", scenes=2, seed=5, objects_per_scene=None, cache_dir=tmp_path)
+    assert graspable_ceiling(config, compute=False, **args) is None  # nothing cached yet
+    filled = graspable_ceiling(config, compute=True, **args)
+    assert sorted(filled.verdicts) == sorted(scene_seeds(5, 2))
+    assert filled.rates.objects == 2
+    files = list(tmp_path.glob("isolated-*.json"))
+    assert len(files) == 1
+    stored = json.loads(files[0].read_text())
+    assert stored["key"]["scenario"] == "isolated" and len(stored["scenes"]) == 2
+    again = graspable_ceiling(config, compute=False, **args)
+    assert again.verdicts == filled.verdicts and again.rates == filled.rates
+    files[0].write_text("{ not json")  # a damaged cache is not trusted
+    assert graspable_ceiling(config, compute=False, **args) is None
+
+
+def test_blind_detector_closes_fully_open_top_down_along_seeded_directions():
+    resolved = resolve(DaemonConfig(detector="blind", executor="publish"), registered_stages(make_plugin_manager()), "<t>")
+    with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, 2, camera=SMALL_CAMERA)) as scene:
+        background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
+        frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, scene.scene_description()))
+    first, second = Pipeline.build(resolved), Pipeline.build(resolved)
+    poses = []
+    for pipeline in (first, second):
+        pipeline.perceive(background)
+        poses.append(pipeline.perceive(frame).message.poses)
+    assert len(poses[0]) == 3
+    for pose in poses[0]:
+        assert pose.detector == "blind" and pose.width == 0.08
+        assert np.allclose(pose.approach, [0.0, 0.0, -1.0]) and abs(pose.closing_axis[2]) < 1e-9
+    assert [p.closing_axis for p in poses[0]] == [p.closing_axis for p in poses[1]]
+    angles = {round(float(np.arctan2(p.closing_axis[1], p.closing_axis[0])) % np.pi, 3) for p in poses[0]}
+    assert len(angles) == 3  # one random direction per segment, not one for all

@@ -269,3 +269,116 @@ def test_described_pose_reloads_the_object_where_it_is(tmp_path):
             assert np.allclose(low, obj.aabb_min, atol=1e-4) and np.allclose(high, obj.aabb_max, atol=1e-4), obj.name
     finally:
         pybullet.disconnect(physicsClientId=client)
+
+
+# -- scenarios, standing shapes, consequences, graspable ----------------------------------------
+
+BOX_URDF = """<?xml version="1.0"?>
+<robot name="{name}"><link name="base">
+ <inertial><origin xyz="0 0 0"/><mass value="{mass}"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
+ <visual><geometry><box size="{x} {y} {z}"/></geometry></visual>
+ <collision><geometry><box size="{x} {y} {z}"/></geometry></collision>
+</link></robot>
+"""
+
+
+def box_urdf(folder, name: str, x: float, y: float, z: float, mass: float = 0.1) -> str:
+    path = folder / f"{name}.urdf"
+    path.write_text(BOX_URDF.format(name=name, mass=mass, x=x, y=y, z=z))
+    return str(path)
+
+
+def test_scenario_presets_are_reproducible_and_vary_what_the_issue_asks():
+    from grasp_daemon.sim.scenarios import scenario_scene_spec
+    from grasp_daemon.sim.standing import is_standing
+
+    sparse = scenario_scene_spec("sparse", "random:0-399", 21, SMALL_CAMERA)
+    assert sparse == scenario_scene_spec("sparse", "random:0-399", 21, SMALL_CAMERA)
+    assert sparse != scenario_scene_spec("sparse", "random:0-399", 22, SMALL_CAMERA)
+    entries = sparse.entries()
+    assert len(sparse.objects) == 3 and sparse.max_rest_width == pytest.approx(0.075)
+    assert all(0.7 <= e.scale <= 0.9 and 0.05 <= e.mass <= 0.5 and 0.3 <= e.lateral_friction <= 0.8 for e in entries)
+    assert all(e.drop == "random" and e.mesh_inertia for e in entries)
+    with TabletopScene(sparse) as first, TabletopScene(sparse) as second:
+        assert first.scene_description() == second.scene_description()
+        tilted = [obj for obj in first.scene_description().objects if abs(obj.orientation[0]) + abs(obj.orientation[1]) > 0.05]
+        assert tilted, "random drops rest in poses other than yaw-only"
+    clutter = [scenario_scene_spec("clutter", "random:0-399", seed, SMALL_CAMERA) for seed in range(6)]
+    assert {len(spec.objects) for spec in clutter} <= {6, 7, 8} and len({len(spec.objects) for spec in clutter}) > 1
+    assert all(spec.clearance == 0 and spec.placement_half_extent == (0.12, 0.16) for spec in clutter)
+    standing = scenario_scene_spec("standing", "random:0-399", 3, SMALL_CAMERA)
+    assert [is_standing(entry.urdf) for entry in standing.entries()[:4]] == [True, True, False, False]
+    assert [entry.drop for entry in standing.entries()[:4]] == ["yaw", "yaw", "random", "random"]
+
+
+def test_standing_shapes_stand_10_to_20_cm_tall_and_3_to_7_across():
+    with TabletopScene(SceneSpec(seed=4, objects=tuple(parse_object_spec("standing:0-2")), global_scaling=1.0,
+                                 camera=SMALL_CAMERA)) as scene:
+        description = scene.scene_description()
+    assert [obj.name for obj in description.objects] == ["standing/000_cylinder", "standing/001_bottle", "standing/002_box"]
+    for obj in description.objects:
+        height = obj.aabb_max[2] - TABLE_HEIGHT
+        across = min(obj.aabb_max[0] - obj.aabb_min[0], obj.aabb_max[1] - obj.aabb_min[1])
+        assert 0.10 <= height <= 0.205, obj.name  # upright (AABB margin ~4 mm)
+        assert 0.03 <= across <= 0.08, obj.name
+
+
+def test_mesh_inertia_replaces_pybullets_bounding_box():
+    from grasp_daemon.sim.meshes import hull_mass_properties
+
+    box = np.array([[x, y, z] for x in (-0.05, 0.05) for y in (-0.02, 0.02) for z in (0.0, 0.2)])
+    com, inertia = hull_mass_properties(box, 0.3)
+    assert np.allclose(com, [0.0, 0.0, 0.1])
+    expected = 0.3 / 12 * np.array([0.04**2 + 0.2**2, 0.1**2 + 0.2**2, 0.1**2 + 0.04**2])
+    assert np.allclose(np.diag(inertia), expected) and np.allclose(inertia, np.diag(expected))
+
+
+def test_a_toppled_object_appears_toppled_in_the_next_rendered_frame(tmp_path):
+    """A plank leans on a box; the grasp lifts the box; the next frame shows the plank fallen flat."""
+    import math
+
+    from grasp_daemon.sim.gripper import GraspSimulator
+
+    spec = SceneSpec(seed=0, objects=(box_urdf(tmp_path, "block", 0.05, 0.05, 0.10), box_urdf(tmp_path, "plank", 0.015, 0.03, 0.12)),
+                     global_scaling=1.0, camera=SMALL_CAMERA)
+    with TabletopScene(spec) as scene:
+        block, plank = scene.scene_description().objects
+        lean = math.radians(15)
+        foot = 0.525 - 0.10 * math.tan(lean) - 0.001  # its lower edge on the table, its face on the block's top edge
+        leaning = scene.scene_description().model_copy(update={"objects": [
+            block.model_copy(update={"position": [0.55, 0.0, TABLE_HEIGHT + 0.05], "orientation": [0, 0, 0, 1]}),
+            plank.model_copy(update={
+                "position": [foot + 0.06 * math.sin(lean) - 0.0075 * math.cos(lean), 0.0,
+                             TABLE_HEIGHT + 0.06 * math.cos(lean) + 0.0075 * math.sin(lean) + 0.002],
+                "orientation": list(pybullet.getQuaternionFromEuler([0.0, lean, 0.0])),
+            }),
+        ]})
+        assert scene.apply_world(leaning) == []
+        before = scene.render()
+        assert base_points(before.depth, before, before.object_mask("plank"))[:, 2].max() > TABLE_HEIGHT + 0.10
+        pose = GraspPose.from_axes(np.array([0.55, 0.0, TABLE_HEIGHT + 0.08]), np.array([0.0, 0.0, -1.0]),
+                                   np.array([0.0, 1.0, 0.0]), width=0.07, score=1.0, detector="test", frame_id=0,
+                                   stamp_ns=0, segment_id=0)
+        with GraspSimulator.from_scene_description(scene.scene_description()) as simulator:
+            outcome = simulator.execute(pose)
+        assert (outcome.reason, outcome.object_name) == ("lifted", "block")
+        assert [obj.name for obj in outcome.world_after.objects] == ["plank"]
+        assert scene.apply_world(outcome.world_after) == ["block"]
+        after = scene.render()
+        assert after.object_names == ("plank",)
+        heights = base_points(after.depth, after, after.object_mask("plank"))[:, 2]
+        assert heights.max() < TABLE_HEIGHT + 0.03  # lying flat: 1.5 cm thick
+
+
+def test_graspable_finds_a_grasp_for_a_box_and_none_for_one_wider_than_the_gripper(tmp_path):
+    from grasp_daemon.grasp_filter import GraspFilterConfig
+    from grasp_daemon.sim.graspable import search_graspable
+    from grasp_daemon.sim.gripper import GraspSimParams
+
+    spec = SceneSpec(seed=3, objects=(box_urdf(tmp_path, "plain", 0.04, 0.06, 0.05), box_urdf(tmp_path, "wide", 0.11, 0.12, 0.05)),
+                     global_scaling=1.0, camera=SMALL_CAMERA)
+    with TabletopScene(spec) as scene:
+        description = scene.scene_description()
+    verdicts = search_graspable(description, GraspSimParams(), GraspFilterConfig(), max_opening=0.08)
+    assert verdicts["plain"].lifted and verdicts["plain"].grasps_tried == 1
+    assert not verdicts["wide"].lifted and verdicts["wide"].grasps_tried == 0  # no grasp fits it at all

@@ -3,8 +3,10 @@
 First a few frames of the empty table (``background=True``) so the daemon's
 background model can learn it, then frames of the scene with its ground-truth
 ``SceneDescription`` in the header.  With a ``clear_key`` the camera listens to
-execution results and takes every lifted object off the table before the next
-frame, which turns the loop into a table-clearing demo.
+execution results and makes the world as each grasp left it (``world_after``:
+a lifted object carried away, pushed or toppled objects where they came to
+rest, knocked-off ones gone) the next frame's scene, which turns the loop into a
+table-clearing demo where grasps have consequences.
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ class _ClearingListener:
 
     def __init__(self) -> None:
         self.removals: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.worlds: queue.SimpleQueue[SceneDescription] = queue.SimpleQueue()
         self._answered = threading.Condition()
         self._poses: dict[int, int] = {}  # frame id -> poses published
         self._executed: dict[int, bool] = {}  # frame id -> whether one of its attempts lifted
@@ -108,7 +111,9 @@ class _ClearingListener:
         except ValidationError as exc:
             log.warning("ignoring malformed execution result on %s: %s", sample.key_expr, exc)
             return
-        if result.success and result.object_name:
+        if result.world_after is not None:
+            self.worlds.put(result.world_after)  # pushed, toppled, lifted, knocked off: the next scene
+        elif result.success and result.object_name:
             self.removals.put(result.object_name)
         with self._answered:
             frame_id = result.pose.frame_id
@@ -181,6 +186,12 @@ def run_sim_camera(
             wait_for_subscriber(publisher, wait_for_subscriber_s, stop_event)
             started = next_frame_at = time.monotonic()
             while (total is None or published < total) and not stop_event.is_set():
+                while clearing is not None and not clearing.worlds.empty():
+                    # Attempts start from the frame's world; with several per frame the last one's world stands.
+                    world = clearing.worlds.get()
+                    for name in scene.apply_world(world):
+                        removed.append(name)
+                        log.info("sim-camera: %s left the table", name)
                 while clearing is not None and not clearing.removals.empty():
                     name = clearing.removals.get()
                     try:
