@@ -38,7 +38,7 @@ from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scenarios import SCENARIOS, scenario_scene_spec
 from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, parse_object_spec
-from grasp_daemon.types import GraspPose, PipelineResult, StageLatency
+from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, StageLatency
 
 LATENCY_STAGES = ("background", "segmentation", "detector", "filter", "executor", "total")
 DEFAULT_SCENES = 100  # a rate over ~300 objects is about ±5 points
@@ -189,6 +189,28 @@ def _resolved(job: SceneJob):
     return _RESOLVED[key]
 
 
+def record_attempt(objects: dict[str, ObjectOutcome], target: str, result: ExecutionResult) -> str:
+    """Count one executed grasp for the object it was aimed at; returns ``lifted`` or why it failed that object.
+
+    Lifting another object is a failure of the pose (``lifted_another_object``); the object it
+    lifted leaves the table without counting as lifted (``taken_by_another_grasp``).
+    """
+    aimed_at = objects[target]
+    aimed_at.attempts += 1
+    if result.success and result.object_name == target:
+        reason = "lifted"
+        aimed_at.fate = "lifted"
+    elif result.success:
+        reason = "lifted_another_object"
+        if result.object_name in objects:
+            objects[result.object_name].fate = "taken_by_another_grasp"
+    else:
+        reason = result.reason
+    if aimed_at.first_attempt is None:
+        aimed_at.first_attempt = reason
+    return reason
+
+
 def clear_table(job: SceneJob) -> SceneOutcome:
     """Clear one scene with the pipeline; runs in a worker process."""
     cpu_started = time.process_time()
@@ -234,20 +256,7 @@ def clear_table(job: SceneJob) -> SceneOutcome:
                     outcome.gave_up = "every grasp proposed was tried"
                     break
                 for result in executed.executions:  # one, unless max_attempts_per_frame says more
-                    aimed_at = objects[targets[result.pose.grasp_key()]]
-                    aimed_at.attempts += 1
-                    if result.success and result.object_name == aimed_at.name:
-                        reason = "lifted"
-                        aimed_at.fate = "lifted"
-                    elif result.success:
-                        reason = "lifted_another_object"
-                        if result.object_name in objects:
-                            objects[result.object_name].fate = "taken_by_another_grasp"
-                    else:
-                        reason = result.reason
-                    if aimed_at.first_attempt is None:
-                        aimed_at.first_attempt = reason
-                    outcome.attempt_reasons.append(reason)
+                    outcome.attempt_reasons.append(record_attempt(objects, targets[result.pose.grasp_key()], result))
                 last = executed.executions[-1]
                 if last.world_after is not None:
                     left = scene.apply_world(last.world_after)  # the consequences of the grasp

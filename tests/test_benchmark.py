@@ -15,6 +15,7 @@ from grasp_daemon.benchmark import (
     ObjectOutcome,
     graspable_ceiling,
     object_rates,
+    record_attempt,
     replace_docs_section,
     scene_seeds,
     wilson_interval,
@@ -27,7 +28,7 @@ from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
 from grasp_daemon.stages import Detector
-from grasp_daemon.types import DetectionInput, GraspPose
+from grasp_daemon.types import DetectionInput, ExecutionResult, GraspPose
 
 SMALL_CAMERA = CameraSpec(width=320, height=240)
 
@@ -59,6 +60,24 @@ def test_every_rate_counts_the_objects_placed_not_the_objects_attempted():
     assert rates.graspable_rate == 0.75
     assert rates.normalised_first_attempt == 0.3333  # 1 first-attempt lift of 3 graspable objects
     assert rates.first_attempt_ci95 == wilson_interval(1, 4) == (0.0456, 0.6994)
+
+
+def _result(success: bool, reason: str, object_name: str | None) -> ExecutionResult:
+    pose = GraspPose.from_axes(np.array([0.5, 0.0, 0.7]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]), width=0.05,
+                               score=1.0, detector="pca", frame_id=1, stamp_ns=0, segment_id=0)
+    return ExecutionResult(pose=pose, success=success, reason=reason, object_name=object_name, world="scene_description",
+                           sim_time_s=1.0, wall_time_s=0.1, executor="pybullet")
+
+
+def test_a_pose_that_lifts_another_object_fails_the_object_it_was_aimed_at():
+    objects = {name: ObjectOutcome(name, "random_urdfs", proposed=True) for name in ("a", "b", "c")}
+    assert record_attempt(objects, "a", _result(True, "lifted", "b")) == "lifted_another_object"
+    assert record_attempt(objects, "a", _result(False, "slipped_during_lift", "a")) == "slipped_during_lift"
+    assert record_attempt(objects, "c", _result(True, "lifted", "c")) == "lifted"
+    assert (objects["a"].attempts, objects["a"].first_attempt, objects["a"].fate) == (2, "lifted_another_object", "on_table")
+    assert (objects["b"].attempts, objects["b"].first_attempt, objects["b"].fate) == (0, None, "taken_by_another_grasp")
+    rates = object_rates([(0, obj) for obj in objects.values()])
+    assert (rates.first_attempt_success_rate, rates.lifted_per_object, rates.success_rate) == (0.3333, 0.3333, 0.3333)
 
 
 def test_without_every_verdict_there_is_no_normalised_figure():

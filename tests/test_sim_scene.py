@@ -363,6 +363,9 @@ def test_a_toppled_object_appears_toppled_in_the_next_rendered_frame(tmp_path):
             outcome = simulator.execute(pose)
         assert (outcome.reason, outcome.object_name) == ("lifted", "block")
         assert [obj.name for obj in outcome.world_after.objects] == ["plank"]
+        fallen = outcome.world_after.objects[0]
+        long_axis = np.asarray(pybullet.getMatrixFromQuaternion(fallen.orientation)).reshape(3, 3)[:, 2]
+        assert abs(long_axis[2]) < 0.3 and fallen.position[2] < TABLE_HEIGHT + 0.02  # the simulator says: lying
         assert scene.apply_world(outcome.world_after) == ["block"]
         after = scene.render()
         assert after.object_names == ("plank",)
