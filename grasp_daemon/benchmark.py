@@ -294,9 +294,10 @@ def run_jobs(function, jobs: list, workers: int, progress: bool, desc: str) -> l
 
 
 class Benchmark:
-    def __init__(self, config: DaemonConfig, object_spec: str, scenes: int, seed: int, max_attempts: int,
-                 scenario: str = "sparse", objects_per_scene: int | None = None, width: int = 320, height: int = 240,
-                 workers: int = 1, source: str = "<benchmark>"):
+    def __init__(self, config: DaemonConfig, object_spec: str, scenes: int = DEFAULT_SCENES,
+                 objects_per_scene: int | None = None, seed: int = 0, max_attempts: int = 3, width: int = 320,
+                 height: int = 240, source: str = "<benchmark>", *, scenario: str = "sparse", workers: int = 1):
+        """Positional order as before scenarios existed; ``objects_per_scene=None`` keeps the scenario's count."""
         parse_object_spec(object_spec)  # refuse a bad SPEC before any work
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")

@@ -227,8 +227,9 @@ def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, 
     base = _config_or_defaults(config_path).model_copy(update={"executor": "pybullet"})
     try:
         runners = {
-            (scenario, name): Benchmark(base.model_copy(update={"detector": name}), object_spec, scenes, seed, max_attempts,
-                                        scenario, objects_per_scene, width, height, workers, source=config_path or "<defaults>")
+            (scenario, name): Benchmark(base.model_copy(update={"detector": name}), object_spec, scenes, objects_per_scene, seed,
+                                        max_attempts, width, height, source=config_path or "<defaults>",
+                                        scenario=scenario, workers=workers)
             for scenario in scenario_names for name in names
         }
         ceilings = {

@@ -132,7 +132,10 @@ class GraspableCache:
     """Verdicts on disk: one JSON per (scenario, object SPEC, search settings), keyed by scene seed."""
 
     def __init__(self, folder: Path, scenario: str, object_spec: str, settings: dict):
-        self.key = {"scenario": scenario, "objects": object_spec, "settings": settings, "version": SEARCH_VERSION}
+        from grasp_daemon.sim.scenarios import SCENARIO_VERSION
+
+        self.key = {"scenario": scenario, "objects": object_spec, "settings": settings, "version": SEARCH_VERSION,
+                    "scenario_version": SCENARIO_VERSION}
         digest = hashlib.sha256(json.dumps(self.key, sort_keys=True).encode()).hexdigest()[:16]
         self.path = folder / f"{scenario}-{digest}.json"
         self._scenes: dict[str, dict[str, dict]] = {}

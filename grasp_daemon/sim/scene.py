@@ -382,7 +382,7 @@ class TabletopScene(PybulletClient):
         named = list(zip(unique_object_names([entry.urdf for entry in entries]), entries))
         wanted = len(self.spec.objects)
         pending, spares = named[:wanted], named[wanted:]
-        for _ in range(_PLACEMENT_ROUNDS):
+        for _ in range(_PLACEMENT_ROUNDS + len(spares)):  # a spare dropped in the last round gets its own
             for name, entry in pending:
                 body = self._place(name, entry, rng)
                 if body is not None:
@@ -394,8 +394,8 @@ class TabletopScene(PybulletClient):
                     pending.append(spares.pop(0))
             if not pending:
                 return
-        log.warning("scene seed %d: left out %s (fell off the table %d times)", self.spec.seed,
-                    ", ".join(name for name, _ in pending), _PLACEMENT_ROUNDS)
+        log.warning("scene seed %d: left out %s (fell off the table or rested too wide every time)", self.spec.seed,
+                    ", ".join(name for name, _ in pending))
 
     def _remove_too_wide(self) -> list[_Body]:
         """Take out the objects that lie wider than ``max_rest_width`` in every horizontal direction."""
