@@ -99,7 +99,9 @@ def plugins() -> None:
 @listen_option
 @click.option("--key", default=None, help="frames key (default: the config's keys.frames)")
 @click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC, e.g. random:0-399 or duck_vhacd.urdf")
-@click.option("--num-objects", default=3, show_default=True, type=click.IntRange(0, 20))
+@click.option("--num-objects", default=None, type=click.IntRange(0, 20), help="[default: 3, or the scenario's]")
+@click.option("--scenario", default=None, help="a benchmark scenario preset (sparse, clutter, standing, isolated) instead of "
+              "3 upright objects at scale 0.7")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
@@ -108,17 +110,26 @@ def plugins() -> None:
 @click.option("--background-frames", default=2, show_default=True, type=click.IntRange(0), help="empty-table frames sent first")
 @click.option("--depth-encoding", default="16UC1", show_default=True, type=click.Choice(["16UC1", "32FC1"]))
 @click.option("--clear/--no-clear", default=False, show_default=True, help="remove objects the executor lifted")
-def sim_camera(config_path, connect, listen, key, object_spec, num_objects, seed, width, height, rate_hz, frames,
+def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scenario, seed, width, height, rate_hz, frames,
                background_frames, depth_encoding, clear) -> None:
     """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
     from grasp_daemon.sim.camera import run_sim_camera
+    from grasp_daemon.sim.scenarios import scenario_scene_spec
     from grasp_daemon.sim.scene import CameraSpec, SceneSpec
 
     config = _config_or_defaults(config_path)
+    camera = CameraSpec(width=width, height=height)
+    try:
+        if scenario is not None:
+            spec = scenario_scene_spec(scenario, object_spec, seed, camera, count=num_objects)
+        else:
+            spec = SceneSpec.from_object_spec(object_spec, 3 if num_objects is None else num_objects, seed, camera=camera)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
     summary = run_sim_camera(
         client_settings(config, connect, listen),
         key=key or config.keys.frames,
-        spec=SceneSpec.from_object_spec(object_spec, num_objects, seed, camera=CameraSpec(width=width, height=height)),
+        spec=spec,
         frames=frames,
         rate_hz=rate_hz,
         background_frames=background_frames,
@@ -176,12 +187,13 @@ def replay(config_path, connect, listen, path, rate, loops) -> None:
 @click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--executor", default="pybullet", show_default=True, help="executor plugin (publish: only print poses)")
-def demo(config_path, frames, num_objects, object_spec, seed, executor) -> None:
+@click.option("--scenario", default=None, help="a benchmark scenario preset for the table (instead of --num-objects)")
+def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario) -> None:
     """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
     from grasp_daemon.demo import run_demo
 
     ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
-                  seed=seed, executor=executor)
+                  seed=seed, executor=executor, scenario=scenario)
     sys.exit(0 if ok else 1)
 
 

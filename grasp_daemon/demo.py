@@ -45,9 +45,11 @@ def format_pose_line(message: GraspMessage) -> list[str]:
     return lines
 
 
-def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str, seed: int, executor: str) -> bool:
+def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str, seed: int, executor: str,
+             scenario: str | None = None) -> bool:
     """Returns True when frames were processed and poses published.  With an executor that
-    moves things (``pybullet``) the camera clears the table: lifted objects leave the scene."""
+    moves things (``pybullet``) the camera clears the table: each frame shows the world as the
+    last grasp left it (lifted objects gone, pushed or toppled ones where they came to rest)."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     config = load_config(config_path)
     config = config.model_copy(update={
@@ -93,9 +95,9 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
     camera = [
         sys.executable, "-m", "grasp_daemon.cli", "--log-level", "warning", "sim-camera",
         "--config", str(config_path), "--connect", endpoint, "--frames", str(frames),
-        "--num-objects", str(num_objects), "--objects", object_spec, "--seed", str(seed),
-        "--width", "320", "--height", "240", "--rate", "2",
+        "--objects", object_spec, "--seed", str(seed), "--width", "320", "--height", "240", "--rate", "2",
     ]
+    camera += ["--num-objects", str(num_objects)] if scenario is None else ["--scenario", scenario]
     if clear:
         camera.append("--clear")
     started = time.monotonic()
@@ -116,7 +118,9 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
         f"{printed['messages']} messages from detector {status.detector}"
     )
     if clear:
-        summary += f"; {printed['lifted']} of {num_objects} objects cleared in {printed['attempts']} attempts"
+        summary += f"; {printed['lifted']} lifted in {printed['attempts']} attempts"
+        if scenario is None:
+            summary += f" ({num_objects} objects on the table)"
     if total:
         summary += f"; pipeline p50 {total.p50_ms:.0f} ms"
     click.echo(summary + f"; {time.monotonic() - started:.1f} s")
