@@ -533,9 +533,11 @@ def comparison_markdown(reports: list[BenchmarkReport], graspable: dict[str, Rat
     ]
     for scenario in scenarios or list(dict.fromkeys(report.scenario for report in reports)):
         ceiling = (graspable or {}).get(scenario)
-        if ceiling is not None:
-            lines.append(f"| {scenario} | **{GRASPABLE}** (ceiling) | {ceiling.graspable_rate:.1%}{_interval(ceiling.graspable_ci95)} "
-                         f"| — | — | — | 100% | — | — | — |")
+        rate, ci = (ceiling.graspable_rate, ceiling.graspable_ci95) if ceiling is not None else next(
+            ((r.graspable_rate, r.graspable_ci95) for r in reports if r.scenario == scenario and r.graspable_rate is not None),
+            (None, None))
+        if rate is not None:
+            lines.append(f"| {scenario} | **{GRASPABLE}** (ceiling) | {rate:.1%}{_interval(ci)} | — | — | — | 100% | — | — | — |")
         for report in (r for r in reports if r.scenario == scenario):
             lines.append(
                 f"| {scenario} | `{report.detector}` | {report.first_attempt_success_rate:.1%}{_interval(report.first_attempt_ci95)} "
