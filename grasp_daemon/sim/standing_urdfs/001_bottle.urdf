@@ -9,6 +9,8 @@
       <inertia ixx="2.407e-05" ixy="2.895e-23" ixz="4.033e-23" iyy="2.407e-05" iyz="6.846e-23" izz="3.736e-06"/>
     </inertial>
     <visual><geometry><mesh filename="001_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.20 0.60 0.30 1"/></material></visual>
-    <collision><geometry><mesh filename="001_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="001_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="001_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="001_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="2.304e-04" ixy="-2.647e-22" ixz="3.798e-22" iyy="2.304e-04" iyz="-1.376e-22" izz="3.659e-05"/>
     </inertial>
     <visual><geometry><mesh filename="004_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.70 0.30 0.70 1"/></material></visual>
-    <collision><geometry><mesh filename="004_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="004_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="004_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="004_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

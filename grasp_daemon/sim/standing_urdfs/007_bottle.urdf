@@ -9,6 +9,8 @@
       <inertia ixx="6.265e-05" ixy="-3.226e-22" ixz="1.086e-22" iyy="6.265e-05" iyz="1.559e-22" izz="1.103e-05"/>
     </inertial>
     <visual><geometry><mesh filename="007_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.90 0.75 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="007_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="007_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="007_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="007_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="1.461e-04" ixy="5.294e-22" ixz="1.241e-21" iyy="1.461e-04" iyz="-6.049e-22" izz="2.429e-05"/>
     </inertial>
     <visual><geometry><mesh filename="010_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.85 0.30 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="010_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="010_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="010_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="010_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

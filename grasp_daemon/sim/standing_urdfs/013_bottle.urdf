@@ -9,6 +9,8 @@
       <inertia ixx="3.294e-04" ixy="7.279e-22" ixz="-3.662e-21" iyy="3.294e-04" iyz="6.338e-22" izz="5.053e-05"/>
     </inertial>
     <visual><geometry><mesh filename="013_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.30 0.45 0.85 1"/></material></visual>
-    <collision><geometry><mesh filename="013_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="013_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="013_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="013_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

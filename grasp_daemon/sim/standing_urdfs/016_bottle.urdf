@@ -9,6 +9,8 @@
       <inertia ixx="1.052e-04" ixy="2.647e-22" ixz="8.201e-22" iyy="1.052e-04" iyz="6.059e-22" izz="4.106e-05"/>
     </inertial>
     <visual><geometry><mesh filename="016_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.20 0.60 0.30 1"/></material></visual>
-    <collision><geometry><mesh filename="016_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="016_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="016_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="016_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="5.143e-05" ixy="-1.654e-22" ixz="-1.516e-22" iyy="5.143e-05" iyz="8.699e-22" izz="6.744e-06"/>
     </inertial>
     <visual><geometry><mesh filename="019_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.70 0.30 0.70 1"/></material></visual>
-    <collision><geometry><mesh filename="019_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="019_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="019_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="019_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

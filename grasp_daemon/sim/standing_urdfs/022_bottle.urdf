@@ -9,6 +9,8 @@
       <inertia ixx="8.666e-05" ixy="-2.151e-22" ixz="2.331e-21" iyy="8.666e-05" iyz="2.562e-22" izz="1.354e-05"/>
     </inertial>
     <visual><geometry><mesh filename="022_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.90 0.75 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="022_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="022_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="022_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="022_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="3.952e-05" ixy="5.790e-23" ixz="1.429e-22" iyy="3.952e-05" iyz="-3.804e-22" izz="5.537e-06"/>
     </inertial>
     <visual><geometry><mesh filename="025_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.85 0.30 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="025_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="025_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="025_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="025_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

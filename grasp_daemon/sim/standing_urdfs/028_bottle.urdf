@@ -9,6 +9,8 @@
       <inertia ixx="1.517e-04" ixy="3.061e-22" ixz="5.706e-22" iyy="1.517e-04" iyz="5.199e-22" izz="1.040e-05"/>
     </inertial>
     <visual><geometry><mesh filename="028_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.30 0.45 0.85 1"/></material></visual>
-    <collision><geometry><mesh filename="028_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="028_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="028_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="028_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="2.888e-04" ixy="6.617e-22" ixz="1.326e-21" iyy="2.888e-04" iyz="8.345e-22" izz="4.034e-05"/>
     </inertial>
     <visual><geometry><mesh filename="031_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.20 0.60 0.30 1"/></material></visual>
-    <collision><geometry><mesh filename="031_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="031_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="031_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="031_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="1.739e-04" ixy="-3.640e-22" ixz="8.297e-22" iyy="1.739e-04" iyz="-5.949e-22" izz="1.526e-05"/>
     </inertial>
     <visual><geometry><mesh filename="034_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.70 0.30 0.70 1"/></material></visual>
-    <collision><geometry><mesh filename="034_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="034_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="034_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="034_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

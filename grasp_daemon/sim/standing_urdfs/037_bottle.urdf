@@ -9,6 +9,8 @@
       <inertia ixx="3.395e-05" ixy="7.445e-23" ixz="2.471e-22" iyy="3.395e-05" iyz="4.987e-22" izz="4.711e-06"/>
     </inertial>
     <visual><geometry><mesh filename="037_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.90 0.75 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="037_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="037_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="037_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="037_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="2.699e-04" ixy="-5.956e-22" ixz="3.233e-21" iyy="2.699e-04" iyz="-6.174e-21" izz="4.111e-05"/>
     </inertial>
     <visual><geometry><mesh filename="040_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.85 0.30 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="040_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="040_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="040_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="040_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

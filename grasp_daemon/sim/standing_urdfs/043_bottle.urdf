@@ -9,6 +9,8 @@
       <inertia ixx="8.149e-05" ixy="-3.102e-23" ixz="-5.168e-22" iyy="8.149e-05" iyz="2.482e-23" izz="4.226e-06"/>
     </inertial>
     <visual><geometry><mesh filename="043_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.30 0.45 0.85 1"/></material></visual>
-    <collision><geometry><mesh filename="043_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="043_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="043_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="043_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

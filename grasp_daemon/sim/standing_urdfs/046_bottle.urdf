@@ -9,6 +9,8 @@
       <inertia ixx="1.807e-04" ixy="-9.926e-22" ixz="1.523e-21" iyy="1.807e-04" iyz="1.001e-21" izz="3.742e-05"/>
     </inertial>
     <visual><geometry><mesh filename="046_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.20 0.60 0.30 1"/></material></visual>
-    <collision><geometry><mesh filename="046_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="046_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="046_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="046_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="2.899e-04" ixy="-4.632e-22" ixz="2.047e-22" iyy="2.899e-04" iyz="1.020e-21" izz="2.824e-05"/>
     </inertial>
     <visual><geometry><mesh filename="049_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.70 0.30 0.70 1"/></material></visual>
-    <collision><geometry><mesh filename="049_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="049_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="049_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="049_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

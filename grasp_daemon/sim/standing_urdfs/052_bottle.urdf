@@ -9,6 +9,8 @@
       <inertia ixx="1.040e-04" ixy="4.963e-23" ixz="-1.315e-21" iyy="1.040e-04" iyz="-1.232e-21" izz="5.399e-06"/>
     </inertial>
     <visual><geometry><mesh filename="052_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.90 0.75 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="052_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="052_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="052_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="052_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

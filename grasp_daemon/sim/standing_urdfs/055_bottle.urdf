@@ -9,6 +9,8 @@
       <inertia ixx="8.244e-05" ixy="2.647e-22" ixz="1.027e-21" iyy="8.244e-05" iyz="1.287e-22" izz="4.187e-05"/>
     </inertial>
     <visual><geometry><mesh filename="055_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.85 0.30 0.20 1"/></material></visual>
-    <collision><geometry><mesh filename="055_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="055_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="055_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="055_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>

@@ -9,6 +9,8 @@
       <inertia ixx="3.225e-04" ixy="-1.059e-21" ixz="1.398e-22" iyy="3.225e-04" iyz="1.413e-22" izz="7.823e-05"/>
     </inertial>
     <visual><geometry><mesh filename="058_bottle.obj" scale="1 1 1"/></geometry><material name="paint"><color rgba="0.30 0.45 0.85 1"/></material></visual>
-    <collision><geometry><mesh filename="058_bottle.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="058_bottle_part0.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="058_bottle_part1.obj" scale="1 1 1"/></geometry></collision>
+    <collision><geometry><mesh filename="058_bottle_part2.obj" scale="1 1 1"/></geometry></collision>
   </link>
 </robot>
