@@ -22,6 +22,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.segmentation_kmeans",
     "grasp_daemon_plugins.detector_pca",
     "grasp_daemon_plugins.haf",
+
+    "grasp_daemon_plugins.detector_blind",
     "grasp_daemon_plugins.executor_publish",
     "grasp_daemon_plugins.executor_pybullet",
 )

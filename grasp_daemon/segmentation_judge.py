@@ -25,13 +25,14 @@ from grasp_daemon.benchmark import scene_seeds, wilson_interval
 from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.sim.scenarios import scenario_scene_spec
 from grasp_daemon.stages import BackgroundModel, Segmenter
 
 if TYPE_CHECKING:
     from grasp_daemon.config import DaemonConfig
 
-Scenario = Literal["sparse", "clutter"]
-SCENARIOS: tuple[str, ...] = ("sparse", "clutter")
+Scenario = Literal["sparse", "clutter", "standing", "isolated"]
+SCENARIOS: tuple[str, ...] = ("sparse", "clutter", "standing", "isolated")
 
 MATCH_IOU = 0.5  # a segment matches an object when their IoU is at least this
 MIN_VISIBLE_PIXELS = 100  # objects showing fewer pixels (at 640x480) are not judged: nothing could find them
@@ -80,13 +81,9 @@ class JudgeReport(_Report):
 
 
 def judge_scene_spec(scenario: Scenario, object_spec: str, scene_seed: int, camera: CameraSpec) -> SceneSpec:
-    """The scene the judge shows: ``sparse`` is the benchmark's 3 objects spread over the table;
-    ``clutter`` drops 6 objects into a patch a third the size, so many end up touching."""
-    if scenario == "sparse":
-        return SceneSpec.from_object_spec(object_spec, 3, scene_seed, camera=camera)
-    if scenario == "clutter":
-        return SceneSpec.from_object_spec(object_spec, 6, scene_seed, camera=camera, placement_half_extent=(0.09, 0.11))
-    raise ValueError(f"unknown scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
+    """The scene the judge shows: the benchmark's own scenario preset (grasp_daemon/sim/scenarios.py),
+    so segmentation and grasping are judged on the same tables."""
+    return scenario_scene_spec(scenario, object_spec, scene_seed, camera)
 
 
 @dataclass(frozen=True)
