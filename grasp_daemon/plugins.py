@@ -16,6 +16,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.background_mog2",
     "grasp_daemon_plugins.segmentation_tabletop",
     "grasp_daemon_plugins.detector_pca",
+    "grasp_daemon_plugins.rectangle.detector",
     "grasp_daemon_plugins.executor_publish",
     "grasp_daemon_plugins.executor_pybullet",
 )

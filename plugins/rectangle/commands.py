@@ -1,0 +1,92 @@
+"""``grasp-daemon train rectangle`` and ``grasp-daemon evaluate rectangle``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+
+def _common(function):
+    options = [
+        click.option("--data", "data", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+                     help="Cornell-layout directory (grasp-daemon dataset generate, or the real Cornell set)"),
+        click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="processes grading in the simulator"),
+        click.option("--perturbations", default=3, show_default=True, type=click.IntRange(0),
+                     help="perturbed executions per rectangle for its grade (0: the single recorded outcome)"),
+        click.option("--groups", default="image,cloud,fpfh,nonlinear", show_default=True,
+                     help="feature groups, comma-separated: image, cloud, fpfh, nonlinear"),
+        click.option("--C", "C", default=0.01, show_default=True, type=click.FloatRange(min=0, min_open=True),
+                     help="SVM regularisation"),
+        click.option("--seed", default=0, show_default=True, type=int),
+    ]
+    for option in reversed(options):
+        function = option(function)
+    return function
+
+
+def _settings(groups: str, C: float, seed: int, perturbations: int):
+    from grasp_daemon_plugins.rectangle import features as F
+    from grasp_daemon_plugins.rectangle.grading import Perturbation
+    from grasp_daemon_plugins.rectangle.training import TrainSettings
+
+    names = tuple(g.strip() for g in groups.split(",") if g.strip())
+    try:
+        F.FeatureGroups.from_names(names)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--groups") from None
+    return TrainSettings(C=C, seed=seed, groups=names), Perturbation(executions=perturbations, seed=seed)
+
+
+def add_commands(cli) -> None:
+    train_group = cli.commands["train"]
+    evaluate_group = cli.commands["evaluate"]
+
+    @train_group.command("rectangle")
+    @_common
+    @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
+                  help="model path: writes OUT.npz and OUT.json")
+    def train_rectangle(data, workers, perturbations, groups, C, seed, out):
+        """Train the rectangle ranker on physics-graded rectangles of a Cornell-layout directory."""
+        from grasp_daemon_plugins.rectangle import search as S
+        from grasp_daemon_plugins.rectangle.grading import load_grades
+        from grasp_daemon_plugins.rectangle.training import extract_features, fit
+
+        train, perturbation = _settings(groups, C, seed, perturbations)
+        wall, cpu = time.perf_counter(), time.process_time()
+        graded = load_grades(data, perturbation, workers=workers, progress=True)
+        features = extract_features(data, graded, S.SearchSettings(), progress=True)
+        model = fit(features, train, metadata={"data": str(data), "perturbation": perturbation.__dict__})
+        paths = model.save(out)
+        click.echo(f"trained on {model.metadata['rectangles']} rectangles of {model.metadata['images']} images, "
+                   f"{model.metadata['pairs']} pairs; train pairwise accuracy "
+                   f"{model.metadata['pairwise_accuracy_train']['full']:.3f}")
+        click.echo(f"wrote {paths[0]} and {paths[1]} in {time.perf_counter() - wall:.0f} s wall "
+                   f"(this process: {time.process_time() - cpu:.0f} s CPU)")
+
+    @evaluate_group.command("rectangle")
+    @_common
+    @click.option("--split", "split_kind", default="object", show_default=True, type=click.Choice(["image", "object"]))
+    @click.option("--ablation/--no-ablation", default=True, show_default=True,
+                  help="also train and test seed 000 Table 2's feature subsets")
+    @click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path))
+    def evaluate_rectangle(data, workers, perturbations, groups, C, seed, split_kind, ablation, json_out):
+        """Top-1 rectangle accuracy (seed 000 §6) on a held-out 20 % of the images or objects."""
+        from grasp_daemon_plugins.rectangle import search as S
+        from grasp_daemon_plugins.rectangle.training import evaluate
+
+        train, perturbation = _settings(groups, C, seed, perturbations)
+        report = evaluate(data, split_kind, perturbation, train, S.SearchSettings(), ablation=ablation,
+                          workers=workers, progress=True)
+        click.echo(f"split {split_kind}: {report['train_images']} train images, {report['test_images']} test images")
+        click.echo(f"top-1 accuracy {report['top1_accuracy']:.3f} (seed 000 metric), "
+                   f"{report['top1_accuracy_jaccard']:.3f} (Jaccard > 25 %)")
+        if "fixed_rectangle_baseline" in report:
+            base = report["fixed_rectangle_baseline"]
+            click.echo(f"fixed-rectangle baseline {base['overlap']:.3f} / {base['jaccard']:.3f}")
+        if json_out is not None:
+            json_out.parent.mkdir(parents=True, exist_ok=True)
+            json_out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+            click.echo(f"wrote {json_out}", err=True)

@@ -1,0 +1,176 @@
+"""The ``rectangle`` detector stage: best rectangles per segment, each turned into a 3-D grasp,
+and the ``train rectangle`` / ``evaluate rectangle`` commands."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from grasp_daemon.geometry import DOWN, backproject, transform_points, unit
+from grasp_daemon.hookspecs import hookimpl
+from grasp_daemon.stages import Detector, StageParams, StageSpec
+from grasp_daemon.types import DetectionInput, GraspPose, Segment
+from grasp_daemon_plugins.rectangle import search as S
+from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
+from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
+
+DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
+MIN_SEGMENT_PIXELS = 20
+
+
+class RectangleParams(StageParams):
+    model: str = Field(default="default", description="model path (PATH.npz + PATH.json), or 'default' for the shipped one")
+    widths_px: list[float] = Field(default=list(S.SearchSettings.widths_px), min_length=1,
+                                   description="candidate openings, px at reference_depth_m (640x480 camera)")
+    heights_px: list[float] = Field(default=list(S.SearchSettings.heights_px), min_length=1,
+                                    description="candidate plate lengths, px at reference_depth_m")
+    reference_depth_m: float = Field(default=S.SearchSettings.reference_depth_m, gt=0)
+    work_scale: float = Field(default=S.SearchSettings.work_scale, gt=0, le=1,
+                              description="the search runs at this fraction of a 640x480 image's resolution")
+    stride_px: float = Field(default=S.SearchSettings.stride_px, gt=0, description="between candidate centres")
+    corner_margin_px: float = Field(default=S.SearchSettings.corner_margin_px, ge=0,
+                                    description="corners must lie in the segment's mask dilated by this")
+    rerank: int = Field(default=300, ge=1, description="candidates the full model re-ranks")
+    top_k: int = Field(default=3, ge=1, description="rectangles kept per segment")
+    nms_radius_px: float = Field(default=10.0, ge=0, description="non-maximum suppression radius")
+    approach: Literal["down", "ray", "auto"] = Field(
+        default="down", description="down: straight down; ray: along the camera ray; auto: ray unless the object is flat")
+    flat_height_m: float = Field(default=0.03, ge=0, description="auto: objects lower than this are grasped from above")
+    grasp_depth: float = Field(default=0.5, ge=0, le=1,
+                               description="grasp centre this fraction of the finger depth below the top surface")
+    table_clearance: float = Field(default=0.01, ge=0, description="min height of the fingertips above the table, m")
+    width_margin: float = Field(default=0.01, ge=0, description="added to the rectangle's opening, m")
+
+    @field_validator("widths_px", "heights_px")
+    @classmethod
+    def _positive(cls, values: list[float]) -> list[float]:
+        if any(not (v > 0 and math.isfinite(v)) for v in values):
+            raise ValueError("sizes must be positive numbers of pixels")
+        return values
+
+    def search_settings(self) -> S.SearchSettings:
+        return S.SearchSettings(widths_px=tuple(self.widths_px), heights_px=tuple(self.heights_px),
+                                reference_depth_m=self.reference_depth_m, work_scale=self.work_scale,
+                                stride_px=self.stride_px, corner_margin_px=self.corner_margin_px)
+
+
+def load_model(name: str) -> RectangleModel:
+    return RectangleModel.load(DEFAULT_MODEL if name == "default" else Path(name))
+
+
+class RectangleDetector(Detector):
+    name = "rectangle"
+
+    def __init__(self, params: RectangleParams):
+        self.params = params
+        self.settings = params.search_settings()
+        self.model = load_model(params.model)  # a missing or corrupt model fails here, at config time
+
+    def detect(self, inputs: DetectionInput) -> list[GraspPose]:
+        frame = inputs.frame
+        depth = inputs.foreground.depth
+        intrinsics = frame.header.intrinsics
+        camera_to_base = frame.camera_to_base
+        valid = depth > 0
+        camera_points, pixels = backproject(depth, intrinsics, valid)
+        xyz = np.zeros(depth.shape + (3,))
+        xyz[pixels[:, 1], pixels[:, 0]] = transform_points(camera_to_base, camera_points)
+        table = inputs.segmentation.table
+        poses = []
+        for segment in inputs.segments:
+            if segment.mask.sum() < MIN_SEGMENT_PIXELS:
+                continue
+            if table is not None:
+                height = np.where(valid, table.height_of(xyz.reshape(-1, 3)).reshape(depth.shape), 0.0)
+            else:
+                height = np.where(valid, xyz[..., 2] - segment.points[:, 2].min(), 0.0)
+            seg_depth = depth[segment.mask & valid]
+            depth_m = float(np.median(seg_depth)) if len(seg_depth) else self.params.reference_depth_m
+            obj = S.ObjectImage(frame.color, xyz, valid, height, segment.mask, intrinsics.fx, depth_m)
+            max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
+            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, self.params.top_k,
+                                            self.params.nms_radius_px, max_width_px)
+            for rank, rect in enumerate(found):
+                pose = self._pose(rect, rank, counts, segment, inputs, xyz, height)
+                if pose is not None:
+                    poses.append(pose)
+        return sorted(poses, key=lambda pose: pose.score, reverse=True)
+
+    def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
+              xyz: np.ndarray, height: np.ndarray) -> GraspPose | None:
+        frame = inputs.frame
+        depth = inputs.foreground.depth
+        intrinsics = frame.header.intrinsics
+        camera_to_base = frame.camera_to_base
+        h, w = depth.shape
+        # Sample the middle strip (where the object is between the fingers) on a small grid.
+        closing = np.array([math.cos(rect.angle), math.sin(rect.angle)])
+        side = np.array([-closing[1], closing[0]])
+        a, b = np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7) * rect.opening_px, np.linspace(-0.5, 0.5, 7) * rect.plate_px)
+        samples = np.asarray(rect.centre) + a.reshape(-1, 1) * closing + b.reshape(-1, 1) * side
+        u = np.clip(np.round(samples[:, 0]).astype(int), 0, w - 1)
+        v = np.clip(np.round(samples[:, 1]).astype(int), 0, h - 1)
+        on_object = segment.mask[v, u] & (depth[v, u] > 0)
+        if not on_object.any():
+            on_object = depth[v, u] > 0
+            if not on_object.any():
+                return None
+        centre_depth = float(np.median(depth[v, u][on_object]))  # robust to a stray edge pixel
+        top_height = float(np.median(height[v, u][on_object]))  # the surface's height above the table
+        object_height = float(np.percentile(height[segment.mask], 98)) if segment.mask.any() else top_height
+
+        def at_depth(px: np.ndarray) -> np.ndarray:
+            x = (px[0] - intrinsics.cx) / intrinsics.fx * centre_depth
+            y = (px[1] - intrinsics.cy) / intrinsics.fy * centre_depth
+            return transform_points(camera_to_base, np.array([[x, y, centre_depth]]))[0]
+
+        surface = at_depth(np.asarray(rect.centre))
+        ends = [at_depth(np.asarray(rect.centre) + s * rect.opening_px / 2 * closing) for s in (-1, 1)]
+        camera_position = camera_to_base[:3, 3]
+        mode = self.params.approach
+        if mode == "auto":
+            mode = "down" if object_height < self.params.flat_height_m else "ray"
+        approach = DOWN if mode == "down" else unit(surface - camera_position)
+        closing_3d = ends[1] - ends[0]
+        closing_3d = closing_3d - approach * float(closing_3d @ approach)
+        opening = float(np.linalg.norm(closing_3d))
+        if opening < 1e-6:
+            return None
+        width = min(opening + self.params.width_margin, inputs.gripper.max_opening)
+        # Go down into the object by part of the finger depth, but keep the fingertips off the table.
+        descend = self.params.grasp_depth * inputs.gripper.finger_depth
+        descend = max(0.0, min(descend, top_height - self.params.table_clearance))
+        position = surface + approach * descend
+        return GraspPose.from_axes(
+            position, approach, closing_3d / opening,
+            width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
+            stamp_ns=frame.header.stamp_ns, segment_id=segment.segment_id,
+            extras={
+                "rectangle": {"center_px": list(rect.centre), "angle_deg": math.degrees(rect.angle),
+                              "opening_px": rect.opening_px, "plate_px": rect.plate_px},
+                "rank_in_segment": rank,
+                "candidates": counts.candidates,
+                "reranked": counts.reranked,
+                "approach_mode": mode,
+            },
+        )
+
+
+@hookimpl
+def grasp_daemon_register_stages() -> list[StageSpec]:
+    return [StageSpec(kind="detector", name="rectangle", params=RectangleParams, factory=RectangleDetector,
+                      summary="oriented grasping rectangles ranked by a linear SVM-rank (seeds 000, 001)")]
+
+
+@hookimpl
+def grasp_daemon_register_commands(cli) -> None:
+    from grasp_daemon_plugins.rectangle.commands import add_commands
+
+    add_commands(cli)
+
+
+__all__ = ["RectangleDetector", "RectangleParams", "ModelFileError"]

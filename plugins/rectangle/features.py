@@ -1,0 +1,214 @@
+"""Rectangle features (seed 000 §5): per-pixel channels, fuzzy histograms, strip layout.
+
+Every channel is a per-pixel value in [0, 1], so a rectangle's strip histogram is a
+sum of per-pixel fuzzy memberships over the strip, divided by its area: integral
+images of the memberships (:mod:`.search`) give it in O(1) for any rectangle.
+
+* image: colour to YCbCr; 6 oriented edge filters and the 9 Laws' masks on Y, the
+  first Laws' mask (L3·L3, a smoothing) on Cb and Cr: 17 channels;
+* point cloud: height above the table, the normal's z (base frame) and the local
+  curvature, from a surface fit over a 7×7 window (49 neighbours, seed 000: ~50);
+* FPFH (open3d), 33 bins averaged over the rectangle's points.
+
+The image channels are computed on the rotated view, so the edge filters are
+relative to the rectangle's closing axis and a feature means the same thing at
+every orientation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+BINS = 15
+STRIPS = 3
+IMAGE_CHANNELS = 17
+CLOUD_CHANNELS = 3
+FPFH_BINS = 33
+GROUPS = ("image", "cloud", "fpfh", "nonlinear")
+HEIGHT_SCALE_M = 0.15  # heights above the table map to [0, 1] over this range
+CURVATURE_SCALE = 3.0  # λ0 / (λ0 + λ1 + λ2) is at most 1/3
+SURFACE_WINDOW = 7  # 7×7 = 49 neighbours for the normal and curvature fit
+FPFH_RADIUS_M = 0.02
+FPFH_MAX_NN = 50
+NORMAL_FPFH_SCALE = 100.0  # open3d's FPFH bins of each of the 3 angle histograms sum to 100
+RATIO_EPS = 0.05  # keeps f1/f2 finite where the middle strip's bin is empty
+
+_L3 = np.array([1.0, 2.0, 1.0])
+_E3 = np.array([-1.0, 0.0, 1.0])
+_S3 = np.array([-1.0, 2.0, -1.0])
+LAWS_MASKS = tuple(np.outer(a, b) for a in (_L3, _E3, _S3) for b in (_L3, _E3, _S3))
+EDGE_ORIENTATIONS_DEG = (0, 30, 60, 90, 120, 150)
+
+
+def _edge_kernel(angle_deg: float, size: int = 5, sigma: float = 1.0) -> np.ndarray:
+    """Derivative of a Gaussian along ``angle_deg``: responds to edges across that direction."""
+    r = np.arange(size) - size // 2
+    x, y = np.meshgrid(r, r)
+    t = np.radians(angle_deg)
+    along = x * np.cos(t) + y * np.sin(t)
+    return -along * np.exp(-(x**2 + y**2) / (2 * sigma**2))
+
+
+EDGE_KERNELS = tuple(_edge_kernel(a) for a in EDGE_ORIENTATIONS_DEG)
+
+
+@dataclass(frozen=True)
+class FeatureGroups:
+    """Which feature groups a model uses (seed 000 Table 2's ablation switches them)."""
+
+    image: bool = True
+    cloud: bool = True
+    fpfh: bool = True
+    nonlinear: bool = True
+
+    @classmethod
+    def from_names(cls, names) -> "FeatureGroups":
+        names = set(names)
+        unknown = names - set(GROUPS)
+        if unknown:
+            raise ValueError(f"unknown feature group(s) {sorted(unknown)}; known: {list(GROUPS)}")
+        return cls(**{group: group in names for group in GROUPS})
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(group for group in GROUPS if getattr(self, group))
+
+    @property
+    def strip_channels(self) -> int:
+        return IMAGE_CHANNELS * self.image + CLOUD_CHANNELS * self.cloud
+
+    @property
+    def linear_size(self) -> int:
+        return STRIPS * BINS * self.strip_channels + FPFH_BINS * self.fpfh
+
+    @property
+    def size(self) -> int:
+        return self.linear_size + 3 * BINS * self.strip_channels * self.nonlinear
+
+
+def ycbcr(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (H, W, 3) float32 Y, Cb, Cr in [0, 1]."""
+    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb).astype(np.float32) / 255.0
+    return ycrcb[..., [0, 2, 1]]
+
+
+def _normalised(response: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """Map a filter response on a [0, 1] image to [0, 1] with a fixed, image-independent scale
+    (a per-image min-max would make the same edge look different in two images)."""
+    if kernel.sum() > 0 and (kernel >= 0).all():
+        return np.clip(response / kernel.sum(), 0.0, 1.0)
+    return np.clip(0.5 + response / (0.5 * np.abs(kernel).sum()), 0.0, 1.0)
+
+
+def image_channels(rgb: np.ndarray) -> np.ndarray:
+    """The 17 filter channels of an RGB image: (17, H, W) float32 in [0, 1]."""
+    ycc = ycbcr(rgb)
+    luma = ycc[..., 0]
+    out = np.empty((IMAGE_CHANNELS,) + luma.shape, dtype=np.float32)
+    kernels = EDGE_KERNELS + LAWS_MASKS
+    for index, kernel in enumerate(kernels):
+        k = kernel.astype(np.float32)
+        out[index] = _normalised(cv2.filter2D(luma, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE), k)
+    first_laws = LAWS_MASKS[0].astype(np.float32)
+    for index, channel in enumerate((1, 2)):
+        out[15 + index] = _normalised(cv2.filter2D(ycc[..., channel], cv2.CV_32F, first_laws,
+                                                   borderType=cv2.BORDER_REPLICATE), first_laws)
+    return out
+
+
+def surface_fit(xyz: np.ndarray, valid: np.ndarray, window: int = SURFACE_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """Normal z (base frame, facing up) and curvature per pixel from the covariance of the
+    valid points in a ``window``×``window`` neighbourhood (box filters: O(1) per pixel).
+
+    Returns (normal_z, curvature), each (H, W) float32 in [0, 1]; 0 where there are too few points."""
+    weight = valid.astype(np.float32)
+    count = cv2.boxFilter(weight, -1, (window, window), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    safe = np.maximum(count, 1.0)
+    p = xyz.astype(np.float32) * weight[..., None]
+    mean = np.stack([cv2.boxFilter(p[..., i], -1, (window, window), normalize=False,
+                                   borderType=cv2.BORDER_CONSTANT) for i in range(3)], axis=-1) / safe[..., None]
+    cov = np.empty(xyz.shape[:2] + (3, 3), dtype=np.float32)
+    for i in range(3):
+        for j in range(i, 3):
+            second = cv2.boxFilter(p[..., i] * xyz[..., j].astype(np.float32), -1, (window, window),
+                                   normalize=False, borderType=cv2.BORDER_CONSTANT) / safe
+            cov[..., i, j] = cov[..., j, i] = second - mean[..., i] * mean[..., j]
+    enough = (count >= 6) & valid
+    normal_z = np.zeros(xyz.shape[:2], dtype=np.float32)
+    curvature = np.zeros(xyz.shape[:2], dtype=np.float32)
+    if enough.any():
+        values, vectors = np.linalg.eigh(cov[enough].astype(np.float64))
+        values = np.maximum(values, 0.0)
+        normal_z[enough] = np.abs(vectors[:, 2, 0])
+        curvature[enough] = np.clip(CURVATURE_SCALE * values[:, 0] / np.maximum(values.sum(axis=1), 1e-12), 0, 1)
+    return normal_z, curvature
+
+
+def cloud_channels(xyz: np.ndarray, valid: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """(3, H, W) float32: height above the table, normal z, curvature, each in [0, 1]."""
+    normal_z, curvature = surface_fit(xyz, valid)
+    scaled_height = np.where(valid, np.clip(height / HEIGHT_SCALE_M, 0.0, 1.0), 0.0).astype(np.float32)
+    return np.stack([scaled_height, normal_z, curvature])
+
+
+def fpfh_channels(xyz: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(34, H, W) float32: the 33 FPFH bins (open3d, scaled to about [0, 1]) of each valid
+    pixel's point, and a last channel that is 1 where a point is (to average over points)."""
+    import open3d as o3d
+
+    out = np.zeros((FPFH_BINS + 1,) + valid.shape, dtype=np.float32)
+    rows, cols = np.nonzero(valid)
+    if len(rows) < 3:
+        return out
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[rows, cols].astype(np.float64)))
+    search = o3d.geometry.KDTreeSearchParamHybrid(radius=FPFH_RADIUS_M, max_nn=FPFH_MAX_NN)
+    cloud.estimate_normals(search)
+    cloud.orient_normals_towards_camera_location(np.array([0.0, 0.0, 10.0]))
+    fpfh = np.asarray(o3d.pipelines.registration.compute_fpfh_feature(cloud, search).data, dtype=np.float32)
+    out[:FPFH_BINS, rows, cols] = fpfh / NORMAL_FPFH_SCALE
+    out[FPFH_BINS, rows, cols] = 1.0
+    return out
+
+
+def fuzzy_memberships(values: np.ndarray, bins: int = BINS) -> np.ndarray:
+    """Linear fuzzy partition (seed 000 §5) of values in [0, 1]: ``bins`` centres spaced evenly
+    over [0, 1]; a value between centres c_i and c_(i+1) gives bin i ``1 - t`` and bin i+1 ``t``.
+
+    values (C, H, W) -> (C, bins, H, W) float32; each pixel's memberships sum to 1 per channel."""
+    v = np.clip(values, 0.0, 1.0) * (bins - 1)
+    lower = np.minimum(v.astype(np.int64), bins - 2)
+    t = (v - lower).astype(np.float32)
+    out = np.zeros((values.shape[0], bins) + values.shape[1:], dtype=np.float32)
+    index = np.indices(values.shape)
+    out[index[0], lower, *index[1:]] = 1.0 - t
+    out[index[0], lower + 1, *index[1:]] += t
+    return out
+
+
+def fuzzy_histogram(values: np.ndarray, bins: int = BINS) -> np.ndarray:
+    """Normalised fuzzy histogram of 1-D values in [0, 1]: sums to 1."""
+    values = np.asarray(values, dtype=np.float64).ravel()
+    if values.size == 0:
+        return np.zeros(bins)
+    members = fuzzy_memberships(values.reshape(1, -1, 1), bins)[0, :, :, 0]
+    return members.sum(axis=1) / values.size
+
+
+def assemble(strips: np.ndarray, fpfh_mean: np.ndarray | None, groups: FeatureGroups) -> np.ndarray:
+    """The feature vectors of N rectangles.
+
+    ``strips`` (N, 3, C, 15): strip histograms of the strip channels the groups use (image
+    channels first, then cloud); ``fpfh_mean`` (N, 33) or None.  Layout: the three strips'
+    histograms, then FPFH, then for every strip feature f1/f2, f3/f2 and f1·f3/f2."""
+    n = strips.shape[0]
+    parts = [strips.reshape(n, -1)]
+    if groups.fpfh:
+        parts.append(fpfh_mean)
+    if groups.nonlinear:
+        f1, f2, f3 = (strips[:, s].reshape(n, -1) for s in range(STRIPS))
+        middle = f2 + RATIO_EPS
+        parts += [f1 / middle, f3 / middle, f1 * f3 / middle]
+    return np.concatenate(parts, axis=1).astype(np.float32)

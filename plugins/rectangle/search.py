@@ -1,0 +1,389 @@
+"""The rectangle search (seed 001 §III.C, made fast with seed 000's integral images).
+
+For one object, a crop around its mask is shrunk to the working scale and rotated to
+each of 12 orientations (0°–165°), so that the closing axis runs along the rotated
+view's x axis.  In a view every candidate is axis-aligned: ``[x0, x0 + 3·s) × [y0, y0 + h)``,
+its three strips ``s`` pixels wide each.  Integral images of the fuzzy memberships give
+any strip's histogram in O(1).
+
+Two stages (Jiang et al.'s two-step search): a linear model on the linear features is
+a weighted sum of memberships, so per strip one weighted image and its integral image
+score *every* candidate with four look-ups; the full model (with the non-linear
+features) re-ranks the best few hundred.  Non-maximum suppression keeps the top K.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grasp_daemon_plugins.rectangle import features as F
+
+ORIENTATIONS = 12  # 0°, 15°, ..., 165°: a closing axis and its reverse are the same grasp
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """How candidates are drawn; sizes in full-image pixels at ``reference_depth_m`` for a
+    camera with ``reference_focal_px`` (640×480, 45° vertical field of view)."""
+
+    widths_px: tuple[float, ...] = (20, 30, 40, 50, 60, 70, 80, 100, 120, 140)
+    heights_px: tuple[float, ...] = (20, 40)
+    reference_depth_m: float = 0.7
+    reference_focal_px: float = 579.4
+    work_scale: float = 0.5  # working pixels per full-image pixel, for a camera with reference_focal_px
+    stride_px: float = 4.0  # between candidate centres, full-image pixels at the reference
+    corner_margin_px: float = 25.0  # corners must lie in the object's mask dilated by this
+    orientations: int = ORIENTATIONS
+
+
+@dataclass(frozen=True)
+class ObjectImage:
+    """What the search needs of one object in one image (detection and training alike)."""
+
+    color: np.ndarray  # (H, W, 3) uint8 RGB
+    xyz: np.ndarray  # (H, W, 3) base frame, m
+    valid: np.ndarray  # (H, W) bool, depth present
+    height: np.ndarray  # (H, W) m above the table
+    mask: np.ndarray  # (H, W) bool, the object's pixels
+    focal_px: float
+    depth_m: float  # typical camera distance of the object, scales the candidate sizes
+
+
+@dataclass(eq=False)
+class View:
+    """One orientation of an object's crop, with the integral images of its channels."""
+
+    angle: float  # radians: the image direction of the closing axis (view x axis)
+    to_crop: np.ndarray  # (2, 3) affine, view pixel -> crop pixel (working scale)
+    from_crop: np.ndarray  # (2, 3) its inverse
+    size: int  # the view is size × size
+    channels: np.ndarray  # (C, size, size) float32 in [0, 1], the strip channels
+    fpfh_integral: np.ndarray | None  # (34, size + 1, size + 1): 33 bins, then the point count
+    centre_mask: np.ndarray  # (size, size) bool, the object's pixels
+    corner_mask: np.ndarray  # (size, size) bool, dilated
+    _integral: np.ndarray | None = None
+
+    @property
+    def integral(self) -> np.ndarray:
+        """(C·15, size + 1, size + 1) integral images of the fuzzy memberships, built on first use
+        (the first search stage never needs them, so most views of a frame never build them)."""
+        if self._integral is None:
+            self._integral = integral_image(F.fuzzy_memberships(self.channels).reshape(-1, self.size, self.size))
+        return self._integral
+
+    def weighted_integral(self, strip_weights: np.ndarray) -> np.ndarray:
+        """(3, size + 1, size + 1): per strip, the integral image of Σ_j w_j · membership_j.
+        With a linear partition each pixel's weighted sum is a linear interpolation of the
+        channel's 15 weights at its value, so the memberships are never built."""
+        c = self.channels.shape[0]
+        table = strip_weights.reshape(F.STRIPS, c, F.BINS)
+        centres = np.linspace(0.0, 1.0, F.BINS)
+        weighted = np.zeros((F.STRIPS, self.size, self.size), dtype=np.float64)
+        for channel in range(c):
+            values = self.channels[channel].ravel()
+            for k in range(F.STRIPS):
+                weighted[k] += np.interp(values, centres, table[k, channel]).reshape(self.size, self.size)
+        return integral_image(weighted)
+
+
+@dataclass(frozen=True, eq=False)
+class Crop:
+    """An object's crop at the working scale, with its rotated views."""
+
+    origin: np.ndarray  # (2,) full-image x, y of the crop's top-left pixel
+    scale: float  # working pixels per full-image pixel
+    size_scale: float  # candidate sizes in px are multiplied by this (distance and focal length)
+    views: tuple[View, ...]
+
+
+@dataclass(frozen=True)
+class Rectangles:
+    """N rectangles in views: view index, left x, top y, strip width, height (working pixels)."""
+
+    view: np.ndarray
+    x0: np.ndarray
+    y0: np.ndarray
+    strip: np.ndarray
+    height: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.view)
+
+    def take(self, index) -> "Rectangles":
+        return Rectangles(self.view[index], self.x0[index], self.y0[index], self.strip[index], self.height[index])
+
+    @staticmethod
+    def concat(parts: list["Rectangles"]) -> "Rectangles":
+        if not parts:
+            empty = np.zeros(0, dtype=np.int64)
+            return Rectangles(empty, empty, empty, empty, empty)
+        return Rectangles(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("view", "x0", "y0", "strip", "height")))
+
+
+def integral_image(channels: np.ndarray) -> np.ndarray:
+    """(C, H, W) -> (C, H + 1, W + 1) with a zero first row and column."""
+    out = np.zeros((channels.shape[0], channels.shape[1] + 1, channels.shape[2] + 1), dtype=np.float64)
+    np.cumsum(channels, axis=1, out=out[:, 1:, 1:])
+    np.cumsum(out[:, 1:, 1:], axis=2, out=out[:, 1:, 1:])
+    return out
+
+
+def box_sums(integral: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
+    """Sums over ``[x0, x1) × [y0, y1)`` of every channel: (C, H+1, W+1) -> (N, C)."""
+    return (integral[:, y1, x1] - integral[:, y0, x1] - integral[:, y1, x0] + integral[:, y0, x0]).T
+
+
+def _strip_channels(rotated_color: np.ndarray, rotated_cloud: np.ndarray, groups: F.FeatureGroups) -> np.ndarray:
+    parts = []
+    if groups.image:
+        parts.append(F.image_channels(rotated_color))
+    if groups.cloud:
+        parts.append(rotated_cloud)
+    return np.concatenate(parts) if parts else np.zeros((0,) + rotated_cloud.shape[1:], dtype=np.float32)
+
+
+def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGroups,
+               max_width_px: float | None = None, extra_region: np.ndarray | None = None) -> Crop | None:
+    """Crop around the object's mask (and ``extra_region``'s points, (K, 2) x y), shrink, rotate.
+    ``max_width_px``: the widest opening the gripper has, in full-image pixels at the object."""
+    rows, cols = np.nonzero(obj.mask)
+    if len(rows) == 0:
+        return None
+    size_scale = (obj.focal_px / settings.reference_focal_px) * (settings.reference_depth_m / max(obj.depth_m, 1e-3))
+    # A candidate's corners lie in the mask dilated by the corner margin, so the whole
+    # rectangle lies in that region's bounding box: that margin (and rounding) is enough.
+    margin = settings.corner_margin_px * size_scale + 4
+    xs, ys = cols, rows
+    if extra_region is not None and len(extra_region):
+        xs = np.concatenate([xs, extra_region[:, 0]])
+        ys = np.concatenate([ys, extra_region[:, 1]])
+    height, width = obj.mask.shape
+    x_lo = int(max(0, math.floor(xs.min() - margin)))
+    x_hi = int(min(width, math.ceil(xs.max() + margin) + 1))
+    y_lo = int(max(0, math.floor(ys.min() - margin)))
+    y_hi = int(min(height, math.ceil(ys.max() + margin) + 1))
+    scale = settings.work_scale * settings.reference_focal_px / obj.focal_px  # same working pixel at any resolution
+    crop_w = max(2, int(round((x_hi - x_lo) * scale)))
+    crop_h = max(2, int(round((y_hi - y_lo) * scale)))
+    window = (slice(y_lo, y_hi), slice(x_lo, x_hi))
+
+    def shrink(image, interpolation):
+        return cv2.resize(image, (crop_w, crop_h), interpolation=interpolation)
+
+    color = shrink(obj.color[window], cv2.INTER_AREA)
+    valid = shrink(obj.valid[window].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
+    xyz = shrink(obj.xyz[window].astype(np.float32), cv2.INTER_NEAREST)
+    height_img = shrink(obj.height[window].astype(np.float32), cv2.INTER_NEAREST)
+    mask = shrink(obj.mask[window].astype(np.uint8), cv2.INTER_NEAREST)
+    cloud = F.cloud_channels(xyz, valid, height_img) if groups.cloud else None
+    fpfh = F.fpfh_channels(xyz, valid & (height_img > 0.003)) if groups.fpfh else None
+    radius = max(1, int(round(settings.corner_margin_px * size_scale * scale)))
+    dilated = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1)))
+
+    side = int(math.ceil(math.hypot(crop_w, crop_h)))
+    crop_centre = np.array([(crop_w - 1) / 2, (crop_h - 1) / 2])
+    view_centre = np.array([(side - 1) / 2, (side - 1) / 2])
+    views = []
+    for k in range(settings.orientations):
+        angle = math.pi * k / settings.orientations
+        rotation = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        to_crop = np.hstack([rotation, (crop_centre - rotation @ view_centre)[:, None]])
+        from_crop = np.hstack([rotation.T, (view_centre - rotation.T @ crop_centre)[:, None]])
+
+        def rotate(image, interpolation, border=cv2.BORDER_REPLICATE):
+            return cv2.warpAffine(image, to_crop, (side, side), flags=interpolation | cv2.WARP_INVERSE_MAP,
+                                  borderMode=border)
+
+        rotated_color = rotate(color, cv2.INTER_LINEAR)
+        rotated_cloud = None
+        if cloud is not None:
+            rotated_cloud = np.moveaxis(rotate(np.ascontiguousarray(np.moveaxis(cloud, 0, -1)), cv2.INTER_NEAREST), -1, 0)
+        channels = _strip_channels(rotated_color, rotated_cloud if rotated_cloud is not None
+                                   else np.zeros((0, side, side), np.float32), groups)
+        fpfh_integral = None
+        if fpfh is not None:
+            rotated_fpfh = rotate(np.ascontiguousarray(np.moveaxis(fpfh, 0, -1)), cv2.INTER_NEAREST, cv2.BORDER_CONSTANT)
+            fpfh_integral = integral_image(np.moveaxis(rotated_fpfh.reshape(side, side, -1), -1, 0))
+        views.append(View(
+            angle=angle, to_crop=to_crop, from_crop=from_crop, size=side,
+            channels=channels, fpfh_integral=fpfh_integral,
+            centre_mask=rotate(mask, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT).astype(bool),
+            corner_mask=rotate(dilated, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT).astype(bool),
+        ))
+    return Crop(origin=np.array([x_lo, y_lo], dtype=np.float64), scale=scale, size_scale=size_scale, views=tuple(views))
+
+
+def candidate_sizes(crop: Crop, settings: SearchSettings, max_width_px: float | None) -> list[tuple[int, int]]:
+    """(strip width, height) in working pixels; widths above ``max_width_px`` (full image) dropped."""
+    sizes = []
+    for width in settings.widths_px:
+        full = width * crop.size_scale
+        if max_width_px is not None and full > max_width_px:
+            continue
+        strip = max(1, int(round(full * crop.scale / 3)))
+        for height in settings.heights_px:
+            sizes.append((strip, max(1, int(round(height * crop.size_scale * crop.scale)))))
+    return sorted(set(sizes))
+
+
+def candidates(crop: Crop, settings: SearchSettings, max_width_px: float | None) -> Rectangles:
+    """Every rectangle whose centre is on the object and whose four corners are in its dilated mask."""
+    stride = max(1, int(round(settings.stride_px * crop.size_scale * crop.scale)))
+    sizes = candidate_sizes(crop, settings, max_width_px)
+    parts = []
+    for index, view in enumerate(crop.views):
+        cy, cx = np.nonzero(view.centre_mask[::stride, ::stride])
+        cy, cx = cy * stride, cx * stride
+        for strip, height in sizes:
+            x0, y0 = cx - (3 * strip) // 2, cy - height // 2
+            x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
+            inside = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
+            x0, y0, x1, y1 = x0[inside], y0[inside], x1[inside], y1[inside]
+            m = view.corner_mask
+            ok = m[y0, x0] & m[y0, x1] & m[y1, x0] & m[y1, x1]
+            n = int(ok.sum())
+            if n:
+                parts.append(Rectangles(np.full(n, index), x0[ok], y0[ok], np.full(n, strip), np.full(n, height)))
+    return Rectangles.concat(parts)
+
+
+def strip_histograms(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndarray | None]:
+    """(N, 3, C, 15) strip histograms (each normalised by the strip's area) and (N, 33) FPFH
+    means over the rectangle's points (None without FPFH), from the integral images."""
+    n = len(rects)
+    channels = crop.views[0].channels.shape[0] * F.BINS
+    strips = np.zeros((n, F.STRIPS, channels), dtype=np.float64)
+    has_fpfh = crop.views[0].fpfh_integral is not None
+    fpfh = np.zeros((n, F.FPFH_BINS), dtype=np.float64) if has_fpfh else None
+    for index in np.unique(rects.view):
+        rows = np.nonzero(rects.view == index)[0]
+        view = crop.views[index]
+        x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
+        for k in range(F.STRIPS):
+            strips[rows, k] = box_sums(view.integral, x0 + k * s, y0, x0 + (k + 1) * s, y0 + h) / (s * h)[:, None]
+        if has_fpfh:
+            sums = box_sums(view.fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
+            fpfh[rows] = sums[:, :F.FPFH_BINS] / np.maximum(sums[:, F.FPFH_BINS:], 1.0)
+    return strips.reshape(n, F.STRIPS, -1, F.BINS), fpfh
+
+
+def direct_strip_histograms(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndarray | None]:
+    """The same as :func:`strip_histograms`, summing each rectangle's pixels directly.
+
+    For a few hundred rectangles this is cheaper than building 300 membership integral
+    images per view (the integral images pay off for the thousands of the first stage,
+    which uses one weighted integral image per strip instead)."""
+    n = len(rects)
+    c = crop.views[0].channels.shape[0]
+    strips = np.zeros((n, F.STRIPS, c * F.BINS), dtype=np.float64)
+    offsets = (np.arange(c) * F.BINS)[:, None, None]
+    for row in range(n):
+        view = crop.views[rects.view[row]]
+        x0, y0, s, h = int(rects.x0[row]), int(rects.y0[row]), int(rects.strip[row]), int(rects.height[row])
+        values = np.clip(view.channels[:, y0:y0 + h, x0:x0 + 3 * s], 0.0, 1.0) * (F.BINS - 1)
+        lower = np.minimum(values.astype(np.int64), F.BINS - 2)
+        t = values - lower
+        index = lower + offsets
+        for k in range(F.STRIPS):
+            part = slice(k * s, (k + 1) * s)
+            idx, frac = index[:, :, part].ravel(), t[:, :, part].ravel()
+            strips[row, k] = (np.bincount(idx, 1.0 - frac, c * F.BINS)
+                              + np.bincount(idx + 1, frac, c * F.BINS)) / (s * h)
+    fpfh = None
+    if crop.views[0].fpfh_integral is not None:
+        fpfh = np.zeros((n, F.FPFH_BINS))
+        for index in np.unique(rects.view):
+            rows = np.nonzero(rects.view == index)[0]
+            x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
+            sums = box_sums(crop.views[index].fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
+            fpfh[rows] = sums[:, :F.FPFH_BINS] / np.maximum(sums[:, F.FPFH_BINS:], 1.0)
+    return strips.reshape(n, F.STRIPS, -1, F.BINS), fpfh
+
+
+def rectangle_features(crop: Crop, rects: Rectangles, groups: F.FeatureGroups) -> np.ndarray:
+    strips, fpfh = direct_strip_histograms(crop, rects)
+    return F.assemble(strips, fpfh, groups)
+
+
+def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh_weights: np.ndarray | None) -> np.ndarray:
+    """Scores of a linear model on the linear features, for many rectangles, without building
+    their feature vectors: per strip, one weighted membership image and its integral image.
+
+    ``strip_weights`` (3, C·15) and ``fpfh_weights`` (33,) are the model's weights (already
+    divided by the feature scales); the constant term does not change a ranking."""
+    scores = np.zeros(len(rects))
+    for index in np.unique(rects.view):
+        rows = np.nonzero(rects.view == index)[0]
+        view = crop.views[index]
+        integral = view.weighted_integral(strip_weights)
+        x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
+        area = (s * h).astype(np.float64)
+        total = np.zeros(len(rows))
+        for k in range(F.STRIPS):
+            total += box_sums(integral[k:k + 1], x0 + k * s, y0, x0 + (k + 1) * s, y0 + h)[:, 0] / area
+        if fpfh_weights is not None and view.fpfh_integral is not None:
+            sums = box_sums(view.fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
+            total += sums[:, :F.FPFH_BINS] @ fpfh_weights / np.maximum(sums[:, F.FPFH_BINS], 1.0)
+        scores[rows] = total
+    return scores
+
+
+def to_image(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Full-image centre (N, 2), closing angle (N,) in radians, opening and plate length (N,) px."""
+    centre = np.zeros((len(rects), 2))
+    angle = np.zeros(len(rects))
+    for index in np.unique(rects.view):
+        rows = np.nonzero(rects.view == index)[0]
+        view = crop.views[index]
+        # Pixel x covers [x, x + 1): the centre of [x0, x0 + 3s) is x0 + 1.5 s - 0.5 in pixel-centre units.
+        local = np.column_stack([rects.x0[rows] + 1.5 * rects.strip[rows] - 0.5, rects.y0[rows] + rects.height[rows] / 2 - 0.5])
+        in_crop = local @ view.to_crop[:, :2].T + view.to_crop[:, 2]
+        centre[rows] = crop.origin + (in_crop + 0.5) / crop.scale - 0.5
+        angle[rows] = view.angle
+    return centre, angle, 3 * rects.strip / crop.scale, rects.height / crop.scale
+
+
+def from_image(crop: Crop, centre: np.ndarray, angle: np.ndarray, opening: np.ndarray, plate: np.ndarray) -> Rectangles:
+    """The view rectangles nearest to full-image rectangles (angle snapped to the nearest view)."""
+    n = len(centre)
+    k = np.round(np.mod(angle, math.pi) / (math.pi / len(crop.views))).astype(np.int64) % len(crop.views)
+    strip = np.maximum(1, np.round(opening * crop.scale / 3)).astype(np.int64)
+    height = np.maximum(1, np.round(plate * crop.scale)).astype(np.int64)
+    x0 = np.zeros(n, dtype=np.int64)
+    y0 = np.zeros(n, dtype=np.int64)
+    for index in np.unique(k):
+        rows = np.nonzero(k == index)[0]
+        view = crop.views[index]
+        in_crop = (centre[rows] - crop.origin + 0.5) * crop.scale - 0.5
+        local = in_crop @ view.from_crop[:, :2].T + view.from_crop[:, 2]
+        x0[rows] = np.round(local[:, 0] + 0.5 - 1.5 * strip[rows]).astype(np.int64)
+        y0[rows] = np.round(local[:, 1] + 0.5 - height[rows] / 2).astype(np.int64)
+    size = crop.views[0].size
+    x0 = np.clip(x0, 0, size - 3 * strip)
+    y0 = np.clip(y0, 0, size - height)
+    return Rectangles(k, x0, y0, strip, height)
+
+
+def non_maximum_suppression(centre: np.ndarray, angle: np.ndarray, scores: np.ndarray, radius_px: float,
+                            angle_deg: float, keep: int) -> list[int]:
+    """Greedy: the best rectangle suppresses those whose centre is within ``radius_px`` and
+    whose angle is within ``angle_deg`` of it."""
+    order = np.argsort(-scores, kind="stable")
+    chosen: list[int] = []
+    limit = math.radians(angle_deg)
+    for i in order:
+        ok = True
+        for j in chosen:
+            diff = abs((angle[i] - angle[j] + math.pi / 2) % math.pi - math.pi / 2)
+            if np.hypot(*(centre[i] - centre[j])) < radius_px and diff < limit:
+                ok = False
+                break
+        if ok:
+            chosen.append(int(i))
+            if len(chosen) >= keep:
+                break
+    return chosen
