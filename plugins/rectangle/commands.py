@@ -14,7 +14,7 @@ def _common(function):
         click.option("--data", "data", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
                      help="Cornell-layout directory (grasp-daemon dataset generate, or the real Cornell set)"),
         click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="processes grading in the simulator"),
-        click.option("--perturbations", default=3, show_default=True, type=click.IntRange(0),
+        click.option("--perturbations", default=1, show_default=True, type=click.IntRange(0),
                      help="perturbed executions per rectangle for its grade (0: the single recorded outcome)"),
         click.option("--groups", default="image,cloud,fpfh,nonlinear", show_default=True,
                      help="feature groups, comma-separated: image, cloud, fpfh, nonlinear"),

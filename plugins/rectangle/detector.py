@@ -75,17 +75,29 @@ class RectangleDetector(Detector):
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
         camera_to_base = frame.camera_to_base
-        valid = depth > 0
+        segments = [segment for segment in inputs.segments if segment.mask.sum() >= MIN_SEGMENT_PIXELS]
+        if not segments:
+            return []
+        # Geometry only where the search can look: around the segments (the crops' margin).
+        margin = int(math.ceil(2 * self.settings.corner_margin_px * intrinsics.fx / self.settings.reference_focal_px)) + 8
+        u_lo = max(0, min(s.bbox[0] for s in segments) - margin)
+        v_lo = max(0, min(s.bbox[1] for s in segments) - margin)
+        u_hi = min(depth.shape[1], max(s.bbox[2] for s in segments) + margin + 1)
+        v_hi = min(depth.shape[0], max(s.bbox[3] for s in segments) + margin + 1)
+        window = np.zeros(depth.shape, dtype=bool)
+        window[v_lo:v_hi, u_lo:u_hi] = True
+        valid = (depth > 0) & window
         camera_points, pixels = backproject(depth, intrinsics, valid)
         xyz = np.zeros(depth.shape + (3,))
         xyz[pixels[:, 1], pixels[:, 0]] = transform_points(camera_to_base, camera_points)
         table = inputs.segmentation.table
         poses = []
-        for segment in inputs.segments:
-            if segment.mask.sum() < MIN_SEGMENT_PIXELS:
-                continue
+        table_height = np.zeros(depth.shape)
+        if table is not None:
+            table_height[valid] = table.height_of(xyz[valid])
+        for segment in segments:
             if table is not None:
-                height = np.where(valid, table.height_of(xyz.reshape(-1, 3)).reshape(depth.shape), 0.0)
+                height = table_height
             else:
                 height = np.where(valid, xyz[..., 2] - segment.points[:, 2].min(), 0.0)
             seg_depth = depth[segment.mask & valid]

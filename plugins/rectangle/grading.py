@@ -32,7 +32,7 @@ GRADES_FOLDER = "rectangle_grades"
 
 @dataclass(frozen=True)
 class Perturbation:
-    executions: int = 3  # perturbed executions per rectangle, besides the original one
+    executions: int = 1  # perturbed executions per rectangle, besides the original one
     position_sigma_m: float = 0.003  # across the approach
     angle_sigma_deg: float = 6.0  # about the approach
     seed: int = 0

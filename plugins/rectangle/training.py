@@ -173,23 +173,32 @@ def split(data: ImageFeatures, kind: str, test_share: float = 0.2, seed: int = 0
     return numbers[~test], numbers[test]
 
 
-def _fixed_rectangle_baseline(truths: list[np.ndarray], shape: tuple[int, int], variant: str) -> float:
-    """Seed 000 Table 2's baseline: the best accuracy one fixed rectangle reaches on every test image."""
-    centres = np.concatenate([np.array([cornell.rectangle_params(r).center for r in t]) for t in truths if len(t)])
+def _fixed_rectangle_baseline(truths: list[np.ndarray], variant: str, step_px: float = 8.0) -> float:
+    """Seed 000 Table 2's baseline: the best accuracy one fixed rectangle reaches on every test
+    image (centres on a grid over the ground truths, 12 angles, three openings)."""
+    owner = np.concatenate([np.full(len(t), i) for i, t in enumerate(truths)])
+    corners = np.concatenate([t.reshape(-1, 4, 2) for t in truths])
+    params = [cornell.rectangle_params(c) for c in corners]
+    centres = np.array([p.center for p in params])
+    angles = np.array([p.angle for p in params])
     lo, hi = centres.min(axis=0), centres.max(axis=0)
     best = 0.0
-    for x in np.arange(lo[0], hi[0] + 1, 6.0):
-        for y in np.arange(lo[1], hi[1] + 1, 6.0):
+    for x in np.arange(lo[0], hi[0] + 1, step_px):
+        for y in np.arange(lo[1], hi[1] + 1, step_px):
+            near = np.hypot(centres[:, 0] - x, centres[:, 1] - y) < 40
+            if len(np.unique(owner[near])) / len(truths) <= best:
+                continue  # even if all of them matched, no better than the best so far
             for k in range(S.ORIENTATIONS):
                 angle = math.pi * k / S.ORIENTATIONS
+                diff = np.abs((angles - angle + math.pi / 2) % math.pi - math.pi / 2)
+                rows = np.nonzero(near & (diff < math.radians(M.MAX_ANGLE_DEG)))[0]
+                if len(np.unique(owner[rows])) / len(truths) <= best:
+                    continue
                 for opening in (30.0, 45.0, 60.0):
                     rect = cornell.rectangle_corners(np.array([x, y]), np.array([math.cos(angle), math.sin(angle)]),
                                                      opening, 20.0)
-                    hits = 0
-                    for truth in truths:
-                        near = [t for t in truth if np.hypot(*(t.mean(axis=0) - (x, y))) < 40]
-                        hits += bool(near) and M.correct(rect, np.array(near), variant)
-                    best = max(best, hits / len(truths))
+                    hit = {int(owner[r]) for r in rows if M.matches(rect, corners[r], variant)}
+                    best = max(best, len(hit) / len(truths))
     return best
 
 
@@ -251,7 +260,6 @@ def evaluate(directory: Path, split_kind: str, perturbation: Perturbation, train
                "ablation": {k: {m: v[m] for m in ("top1_accuracy", "top1_accuracy_jaccard")} for k, v in results.items()}}
     truths = [image.positive for image, _, _ in tests]
     if truths:
-        shape = tests[0][0].shape
-        report["fixed_rectangle_baseline"] = {variant: _fixed_rectangle_baseline(truths, shape, variant)
+        report["fixed_rectangle_baseline"] = {variant: _fixed_rectangle_baseline(truths, variant)
                                               for variant in ("overlap", "jaccard")}
     return report

@@ -1,0 +1,77 @@
+# grasp-daemon config with the rectangle detector (plugins/rectangle/, docs/benchmarks.md).
+# `grasp-daemon check-config config/rectangle.yaml` checks it.
+# Swap the detector by changing one line: `detector: pca` -> `detector: <another installed
+# detector>` (`grasp-daemon plugins` lists them).
+
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
+  connect: []
+  multicast_scouting: false
+
+keys:
+  frames: camera/rgbd
+  grasps: grasp_daemon/grasps
+  executions: grasp_daemon/executions
+  status: grasp_daemon/status
+  errors: grasp_daemon/errors
+  alive: grasp_daemon/alive
+
+background: mog2
+segmentation: tabletop
+detector: rectangle
+executor: publish
+
+# Parameters per stage kind and plugin; only the selected plugin's are used,
+# every listed one is checked.
+params:
+  background:
+    mog2:
+      dilate_px: 7
+  segmentation:
+    tabletop:
+      zmin: 0.01
+      zmax: 0.5
+      th_points: 50
+  detector:
+    pca:
+      margin: 0.01
+    rectangle:
+      model: default            # the shipped model; or PATH for PATH.npz + PATH.json (grasp-daemon train rectangle)
+      widths_px: [20, 30, 40, 50, 60, 70, 80, 100, 120, 140]   # openings at reference_depth_m, 640x480; wider than the gripper are skipped
+      heights_px: [20, 40]      # plate lengths
+      reference_depth_m: 0.7
+      work_scale: 0.5           # search at half the resolution of a 640x480 image
+      stride_px: 4.0
+      corner_margin_px: 25.0    # corners in the segment mask dilated by this
+      rerank: 300               # candidates the full model re-ranks after the linear first stage
+      top_k: 3                  # rectangles per segment
+      nms_radius_px: 10.0
+      approach: down            # down | ray | auto (ray unless lower than flat_height_m)
+      flat_height_m: 0.03
+      grasp_depth: 0.5          # fraction of the finger depth below the top surface
+      table_clearance: 0.01
+      width_margin: 0.01
+
+gripper:                 # detectors and the grasp filter respect these
+  max_opening: 0.08    # m
+  finger_depth: 0.04   # m
+
+# Always applied after the detector: nothing outside this box, wider than
+# gripper.max_opening or tilted more than this from straight down is published.
+grasp_filter:
+  workspace_min: [0.2, -0.5, 0.55]
+  workspace_max: [1.0, 0.5, 1.2]
+  max_approach_angle_deg: 30
+
+# Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
+ros2:
+  enabled: false
+  domain_id: 0
+  poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
+  best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
+  frame_id: base_link
+
+max_poses: 10
+status_period_s: 1.0
+min_valid_depth: 0.05

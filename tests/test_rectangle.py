@@ -1,0 +1,218 @@
+"""Detector rectangle, its parts: fuzzy histograms, integral images, SVM-rank, metric, model file."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from grasp_daemon.cornell import rectangle_corners
+from grasp_daemon_plugins.rectangle import features as F
+from grasp_daemon_plugins.rectangle import metric as M
+from grasp_daemon_plugins.rectangle import search as S
+from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RankSVM, RectangleModel, pairwise_transform
+
+
+def test_fuzzy_histogram_of_known_values():
+    # Bin centres are 0, 1/14, ..., 1.  Half-way between the first two centres splits evenly.
+    histogram = F.fuzzy_histogram([0.0, 1.0, 0.5, 1 / 28, 0.75])
+
+    expected = np.zeros(15)
+    expected[0] = (1 + 0.5) / 5
+    expected[1] = 0.5 / 5
+    expected[7] = 1 / 5
+    expected[14] = 1 / 5
+    expected[10], expected[11] = 0.5 / 5, 0.5 / 5  # 0.75 * 14 = 10.5
+    np.testing.assert_allclose(histogram, expected, atol=1e-6)
+    assert histogram.sum() == pytest.approx(1.0)
+
+
+def _object_image(rng, size=(120, 140)):
+    h, w = size
+    mask = np.zeros(size, dtype=bool)
+    mask[40:80, 50:95] = True
+    x, y = np.meshgrid(np.arange(w) * 0.001, np.arange(h) * 0.001)
+    xyz = np.dstack([x, y, np.where(mask, 0.05, 0.0)])
+    xyz = xyz + rng.normal(0, 0.001, xyz.shape)
+    return S.ObjectImage(color=rng.integers(0, 256, (h, w, 3), dtype=np.uint8), xyz=xyz,
+                         valid=np.ones(size, dtype=bool), height=xyz[..., 2], mask=mask, focal_px=579.4, depth_m=0.7)
+
+
+def test_integral_image_strip_histograms_equal_brute_force_on_random_rectangles():
+    rng = np.random.default_rng(3)
+    settings = S.SearchSettings(work_scale=1.0)
+    crop = S.build_crop(_object_image(rng), settings, F.FeatureGroups(fpfh=False))
+    n = 40
+    size = crop.views[0].size
+    strip = rng.integers(1, 12, n)
+    height = rng.integers(1, 25, n)
+    rects = S.Rectangles(view=rng.integers(0, 12, n), x0=rng.integers(0, size - 3 * strip), y0=rng.integers(0, size - height),
+                         strip=strip, height=height)
+
+    from_integral, _ = S.strip_histograms(crop, rects)
+    direct, _ = S.direct_strip_histograms(crop, rects)
+
+    for i in range(n):
+        view = crop.views[rects.view[i]]
+        for k in range(3):
+            x = int(rects.x0[i] + k * strip[i])
+            pixels = view.channels[:, rects.y0[i]:rects.y0[i] + height[i], x:x + strip[i]]
+            brute = np.array([F.fuzzy_histogram(channel.ravel()) for channel in pixels])
+            np.testing.assert_allclose(from_integral[i, k], brute, atol=2e-5)
+            np.testing.assert_allclose(direct[i, k], brute, atol=2e-5)
+
+
+def test_first_stage_scores_equal_the_linear_model_on_the_features():
+    rng = np.random.default_rng(4)
+    groups = F.FeatureGroups(fpfh=False, nonlinear=False)
+    crop = S.build_crop(_object_image(rng), S.SearchSettings(), groups)
+    rects = S.candidates(crop, S.SearchSettings(), None).take(slice(0, 200))
+    weights = rng.normal(size=groups.linear_size)
+
+    fast = S.linear_scores(crop, rects, weights.reshape(3, -1), None)
+
+    np.testing.assert_allclose(fast, S.rectangle_features(crop, rects, groups) @ weights, rtol=1e-4, atol=1e-4)
+
+
+def test_candidates_have_their_corners_in_the_dilated_mask_and_centres_on_the_object():
+    rng = np.random.default_rng(5)
+    crop = S.build_crop(_object_image(rng), S.SearchSettings(), F.FeatureGroups(fpfh=False))
+    rects = S.candidates(crop, S.SearchSettings(), max_width_px=50)
+    centre, angle, opening, _ = S.to_image(crop, rects)
+
+    assert len(rects) > 100
+    assert set(np.unique(rects.view)) == set(range(12))
+    assert opening.max() <= 50 + 1
+    # Centres on the 45x40 object (x 50..94, y 40..79), within two working pixels (rotation
+    # and shrinking round the mask).
+    assert (centre[:, 0] > 50 - 4).all() and (centre[:, 0] < 94 + 4).all()
+    assert (centre[:, 1] > 40 - 4).all() and (centre[:, 1] < 79 + 4).all()
+    assert np.ptp(centre[:, 0]) > 38 and np.ptp(centre[:, 1]) > 33  # ... and all over it
+
+
+def test_view_coordinates_round_trip_to_the_image():
+    rng = np.random.default_rng(6)
+    crop = S.build_crop(_object_image(rng), S.SearchSettings(work_scale=1.0), F.FeatureGroups(fpfh=False))
+    centre = np.array([[70.0, 60.0], [80.0, 50.0]])
+    rects = S.from_image(crop, centre, np.radians([30.0, 95.0]), np.array([30.0, 42.0]), np.array([20.0, 20.0]))
+    back, angle, opening, plate = S.to_image(crop, rects)
+
+    np.testing.assert_allclose(back, centre, atol=1.0)
+    np.testing.assert_allclose(np.degrees(angle), [30.0, 90.0])  # snapped to the 15° views
+    np.testing.assert_allclose(opening, [30.0, 42.0])
+
+
+def test_pairwise_transform_never_pairs_rectangles_of_different_images():
+    rng = np.random.default_rng(0)
+    images = np.repeat([3, 7, 9], 20)
+    features = np.column_stack([images * 1000.0, np.arange(len(images))])
+    grades = rng.random(len(images))
+
+    differences, labels, pair_images = pairwise_transform(features, grades, images, 0.1, 1000, rng)
+
+    assert len(labels) > 100
+    assert set(np.unique(labels)) == {-1, 1}
+    np.testing.assert_array_equal(differences[:, 0], 0.0)  # same image on both sides of every pair
+    # Each label says which of the two had the higher grade.
+    first = np.where(labels > 0, 0, 1)
+    for diff, label, image in zip(differences, labels, pair_images):
+        rows = np.nonzero(images == image)[0]
+        assert len(rows) == 20
+
+
+def test_ranker_prefers_the_better_graded_rectangle_of_an_image():
+    rng = np.random.default_rng(1)
+    images = np.repeat(np.arange(30), 12)
+    quality = rng.random(len(images))
+    # Feature 0 says how good a rectangle is within its image; feature 1 is an image-wide
+    # offset (lighting) that does not say anything about the ranking.
+    offset = rng.normal(0, 5, 30)[images]
+    features = np.column_stack([quality + 0.3 * offset, offset, rng.normal(size=len(images))])
+    grades = np.round(quality * 4) / 4
+
+    model = RankSVM(C=1.0).fit(features, grades, images)
+
+    test_quality = np.array([0.9, 0.2])
+    test = np.column_stack([test_quality + 0.3 * 2.0, [2.0, 2.0], [0.0, 0.0]])
+    scores = model.decision_function(test)
+    assert scores[0] > scores[1]
+    assert model.score(features, grades, images) > 0.95
+
+
+def _rect(center, angle_deg, opening=40.0, plate=20.0):
+    a = math.radians(angle_deg)
+    return rectangle_corners(np.array(center, dtype=float), np.array([math.cos(a), math.sin(a)]), opening, plate)
+
+
+def test_metric_on_hand_made_rectangle_pairs():
+    truth = _rect((100, 100), 0)
+
+    assert M.correct(_rect((100, 100), 0), truth)
+    assert M.correct(_rect((100, 100), 175), truth)  # 5° apart: a grasp and its reverse are the same
+    assert not M.correct(_rect((100, 100), 35), truth)  # 35° apart
+    # Shifted along the closing axis: 30 of 40 px overlap (0.75) passes, 15 of 40 (0.375) fails.
+    assert M.correct(_rect((110, 100), 0), truth)
+    assert not M.correct(_rect((125, 100), 0), truth)
+    assert M.overlap_on_predicted(_rect((110, 100), 0), truth) == pytest.approx(0.75, abs=1e-3)
+    # A small rectangle inside a big one: all of it is covered (seed 000's metric), but its
+    # Jaccard index is 200 / 3200 = 0.06.
+    small = _rect((100, 100), 0, opening=20, plate=10)
+    big = _rect((100, 100), 0, opening=80, plate=40)
+    assert M.correct(small, big, "overlap")
+    assert not M.correct(small, big, "jaccard")
+    assert M.jaccard(small, big) == pytest.approx(200 / 3200, abs=1e-3)
+    # The best of several ground truths counts.
+    assert M.correct(_rect((300, 300), 90), np.stack([truth, _rect((300, 300), 90)]))
+
+
+def _model(groups=F.FeatureGroups()):
+    rng = np.random.default_rng(0)
+    full, cheap = groups.size, groups.linear_size
+    return RectangleModel(groups, rng.random(full), rng.random(full) + 0.5, rng.normal(size=full), rng.random(cheap),
+                          rng.random(cheap) + 0.5, rng.normal(size=cheap), {"note": "test"})
+
+
+def test_model_round_trips_through_plain_files(tmp_path):
+    model = _model()
+    npz, json_path = model.save(tmp_path / "m")
+
+    loaded = RectangleModel.load(tmp_path / "m")
+
+    np.testing.assert_array_equal(loaded.full_coef, model.full_coef)
+    assert loaded.groups == model.groups and loaded.metadata["note"] == "test"
+    with np.load(npz, allow_pickle=False) as data:
+        assert set(data.files) == {"full_mean", "full_scale", "full_coef", "cheap_mean", "cheap_scale", "cheap_coef"}
+
+
+def test_a_corrupt_model_file_is_refused_with_its_name(tmp_path):
+    npz, json_path = _model().save(tmp_path / "m")
+    data = npz.read_bytes()
+    npz.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelFileError, match=r"m\.npz: not a readable \.npz"):
+        RectangleModel.load(tmp_path / "m")
+
+    _model(F.FeatureGroups(fpfh=False)).save(tmp_path / "m")
+    json_path.write_text(json_path.read_text().replace('"cloud",', '"cloud", "fpfh",'))
+    with pytest.raises(ModelFileError, match=r"m\.json: feature_size \d+ does not match"):
+        RectangleModel.load(tmp_path / "m")
+
+    json_path.write_text("{not json")
+    with pytest.raises(ModelFileError, match=r"m\.json: not valid JSON"):
+        RectangleModel.load(tmp_path / "m")
+
+    with pytest.raises(ModelFileError, match=r"nowhere\.npz: model file not found"):
+        RectangleModel.load(tmp_path / "nowhere")
+
+
+def test_the_detector_refuses_a_corrupt_model_at_start(tmp_path):
+    from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams
+
+    npz, _ = _model().save(tmp_path / "m")
+    model = np.load(npz)
+    arrays = {name: model[name] for name in model.files}
+    arrays["full_coef"] = arrays["full_coef"][:-1]
+    np.savez(npz, **arrays)
+
+    with pytest.raises(ModelFileError, match=r"m\.npz: full_coef is float64 \(1832,\), expected float64 \(1833,\)"):
+        RectangleDetector(RectangleParams(model=str(tmp_path / "m")))

@@ -1,0 +1,88 @@
+"""Detector rectangle in the pipeline: the shipped model on rendered boxes, the config, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from synthetic import SMALL_BOX, TALL_BOX, box_of, segment_scene
+
+from grasp_daemon.types import DetectionInput, GripperLimits
+from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams
+
+GRIPPER = GripperLimits(max_opening=0.08, finger_depth=0.04)
+BOXES = [SMALL_BOX, TALL_BOX]
+
+
+@pytest.fixture(scope="module")
+def detected():
+    frame, foreground, segmentation = segment_scene(BOXES)
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    return segmentation, RectangleDetector(RectangleParams()).detect(inputs)
+
+
+def test_best_rectangle_of_each_box_straddles_it_across_its_short_side(detected):
+    segmentation, poses = detected
+
+    assert {pose.segment_id for pose in poses} == {s.segment_id for s in segmentation.segments} == {0, 1}
+    assert [pose.score for pose in poses] == sorted((pose.score for pose in poses), reverse=True)
+    for segment in segmentation.segments:
+        best = max((p for p in poses if p.segment_id == segment.segment_id), key=lambda p: p.score)
+        box = box_of(segment, BOXES)
+        assert abs(np.dot(best.closing_axis[:2], box.short_axis[:2])) > np.cos(np.radians(30))
+        assert box.short_side <= best.width <= GRIPPER.max_opening
+        assert box.contains(np.array([[*best.position[:2], box.top - 0.005]]), tolerance=0.005)[0]
+        np.testing.assert_allclose(best.approach, [0, 0, -1], atol=1e-9)
+
+
+def test_every_pose_keeps_its_rectangle_and_fits_the_gripper(detected):
+    _, poses = detected
+    for pose in poses:
+        assert pose.detector == "rectangle"
+        assert pose.width <= GRIPPER.max_opening
+        rect = pose.extras["rectangle"]
+        assert set(rect) == {"center_px", "angle_deg", "opening_px", "plate_px"}
+        assert 0 <= rect["angle_deg"] < 180 and rect["opening_px"] > 0
+        assert pose.extras["candidates"] >= pose.extras["reranked"] > 0
+
+
+def test_rectangle_config_is_complete_and_selects_the_detector():
+    from conftest import REPO
+
+    from grasp_daemon.config import load_and_resolve
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+
+    resolved = load_and_resolve(REPO / "config" / "rectangle.yaml", registered_stages(make_plugin_manager()))
+    assert resolved.stages["detector"].spec.name == "rectangle"
+    default_keys = (REPO / "config" / "default.yaml").read_text().count("\n")
+    assert (REPO / "config" / "rectangle.yaml").read_text().count("\n") > default_keys  # a full copy, plus params
+
+
+def test_train_and_evaluate_commands_run_on_a_generated_dataset(tmp_path):
+    from grasp_daemon.cli import main
+
+    runner = CliRunner()
+    data = tmp_path / "data"
+    result = runner.invoke(main, ["dataset", "generate", "--objects", "random:0-399", "--scenes", "4",
+                                  "--grasps-per-object", "16", "--width", "320", "--height", "240", "--out", str(data)])
+    assert result.exit_code == 0, result.output
+    model = tmp_path / "model" / "rect"
+    result = runner.invoke(main, ["train", "rectangle", "--data", str(data), "--out", str(model), "--perturbations", "0",
+                                  "--groups", "image,cloud"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "model" / "rect.npz").is_file() and (tmp_path / "model" / "rect.json").is_file()
+    meta = json.loads((tmp_path / "model" / "rect.json").read_text())
+    assert meta["groups"] == ["image", "cloud"] and meta["images"] >= 3
+
+    report = tmp_path / "eval.json"
+    result = runner.invoke(main, ["evaluate", "rectangle", "--data", str(data), "--split", "image", "--perturbations", "0",
+                                  "--groups", "image,cloud", "--no-ablation", "--json", str(report)])
+    assert result.exit_code == 0, result.output
+    figures = json.loads(report.read_text())
+    assert 0 <= figures["top1_accuracy_jaccard"] <= 1 and 0 <= figures["top1_accuracy"] <= 1
+    assert figures["split"] == "image" and figures["groups"] == ["image", "cloud"]
+
+    detector = RectangleDetector(RectangleParams(model=str(model)))
+    assert detector.model.groups.names == ("image", "cloud")
