@@ -79,7 +79,7 @@ def test_candidates_have_their_corners_in_the_dilated_mask_and_centres_on_the_ob
     rng = np.random.default_rng(5)
     crop = S.build_crop(_object_image(rng), S.SearchSettings(), F.FeatureGroups(fpfh=False))
     rects = S.candidates(crop, S.SearchSettings(), max_width_px=50)
-    centre, angle, opening, _ = S.to_image(crop, rects)
+    centre, angle, opening, plate = S.to_image(crop, rects)
 
     assert len(rects) > 100
     assert set(np.unique(rects.view)) == set(range(12))
@@ -89,6 +89,11 @@ def test_candidates_have_their_corners_in_the_dilated_mask_and_centres_on_the_ob
     assert (centre[:, 0] > 50 - 4).all() and (centre[:, 0] < 94 + 4).all()
     assert (centre[:, 1] > 40 - 4).all() and (centre[:, 1] < 79 + 4).all()
     assert np.ptp(centre[:, 0]) > 38 and np.ptp(centre[:, 1]) > 33  # ... and all over it
+    # Corners in the mask dilated by 25 px (at this depth and focal length), so in its bounding box.
+    corners = np.stack([rectangle_corners(c, (math.cos(a), math.sin(a)), o, p)
+                        for c, a, o, p in zip(centre, angle, opening, plate)])
+    assert corners[..., 0].min() > 50 - 25 - 3 and corners[..., 0].max() < 94 + 25 + 3
+    assert corners[..., 1].min() > 40 - 25 - 3 and corners[..., 1].max() < 79 + 25 + 3
 
 
 def test_view_coordinates_round_trip_to_the_image():
