@@ -22,11 +22,11 @@ from grasp_daemon_plugins.rectangle.features import FeatureGroups
 MODEL_FORMAT = "grasp-daemon/rectangle-model/1"
 
 
-def pairwise_transform(features: np.ndarray, grades: np.ndarray, image_ids: np.ndarray, min_grade_gap: float,
-                       max_pairs_per_image: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Difference vectors of pairs of rectangles from the same image whose grades differ by at
-    least ``min_grade_gap``; label +1 when the first is better.  Signs alternate so both
-    labels occur.  Returns (differences, labels, the image id of each pair)."""
+def pair_indices(grades: np.ndarray, image_ids: np.ndarray, min_grade_gap: float, max_pairs_per_image: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (a, b) of rectangles of the same image whose grades differ by at least
+    ``min_grade_gap``, at most ``max_pairs_per_image`` per image; label +1 when a is better.
+    Every other pair is swapped so that both labels occur."""
     firsts, seconds = [], []
     for image in np.unique(image_ids):
         rows = np.nonzero(image_ids == image)[0]
@@ -39,11 +39,17 @@ def pairwise_transform(features: np.ndarray, grades: np.ndarray, image_ids: np.n
         seconds.append(rows[j[keep]])
     first = np.concatenate(firsts) if firsts else np.zeros(0, dtype=np.int64)
     second = np.concatenate(seconds) if seconds else np.zeros(0, dtype=np.int64)
-    better = grades[first] > grades[second]
     flip = (np.arange(len(first)) % 2).astype(bool)
     a = np.where(flip, second, first)
     b = np.where(flip, first, second)
-    labels = np.where(better ^ flip, 1, -1)
+    return a, b, np.where(grades[a] > grades[b], 1, -1)
+
+
+def pairwise_transform(features: np.ndarray, grades: np.ndarray, image_ids: np.ndarray, min_grade_gap: float,
+                       max_pairs_per_image: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SVM-rank's examples: ``x_a − x_b`` with label +1 when a is the better rectangle, only
+    for pairs of the same image (:func:`pair_indices`).  Returns (differences, labels, image of each pair)."""
+    a, b, labels = pair_indices(grades, image_ids, min_grade_gap, max_pairs_per_image, rng)
     return features[a] - features[b], labels, image_ids[a]
 
 
@@ -89,12 +95,12 @@ class RankSVM:
     def score(self, features: np.ndarray, grades: np.ndarray, image_ids: np.ndarray) -> float:
         """Share of same-image pairs with different grades that the model orders correctly."""
         rng = np.random.default_rng(self.random_state)
-        differences, labels, _ = pairwise_transform(
-            (np.asarray(features, dtype=np.float64) - self.mean_) / self.scale_, np.asarray(grades, dtype=np.float64),
-            np.asarray(image_ids), self.min_grade_gap, 10**9, rng)
+        a, b, labels = pair_indices(np.asarray(grades, dtype=np.float64), np.asarray(image_ids), self.min_grade_gap,
+                                    10**9, rng)
         if len(labels) == 0:
             return float("nan")
-        return float(np.mean(np.sign(differences @ self.coef_) == labels))
+        scores = self.decision_function(features)
+        return float(np.mean(np.sign(scores[a] - scores[b]) == labels))
 
 
 class ModelFileError(ValueError):

@@ -81,12 +81,15 @@ class View:
         channel's 15 weights at its value, so the memberships are never built."""
         c = self.channels.shape[0]
         table = strip_weights.reshape(F.STRIPS, c, F.BINS)
-        centres = np.linspace(0.0, 1.0, F.BINS)
-        weighted = np.zeros((F.STRIPS, self.size, self.size), dtype=np.float64)
-        for channel in range(c):
-            values = self.channels[channel].ravel()
-            for k in range(F.STRIPS):
-                weighted[k] += np.interp(values, centres, table[k, channel]).reshape(self.size, self.size)
+        slope = np.diff(table, axis=2, append=0.0).reshape(F.STRIPS, -1).astype(np.float32)
+        table = table.reshape(F.STRIPS, -1).astype(np.float32)
+        v = np.clip(self.channels, 0.0, 1.0) * (F.BINS - 1)
+        lower = np.minimum(v.astype(np.int32), F.BINS - 2)
+        t = v - lower
+        index = lower + (np.arange(c, dtype=np.int32) * F.BINS)[:, None, None]
+        weighted = np.empty((F.STRIPS, self.size, self.size), dtype=np.float64)
+        for k in range(F.STRIPS):
+            weighted[k] = (table[k][index] + slope[k][index] * t).sum(axis=0)
         return integral_image(weighted)
 
 

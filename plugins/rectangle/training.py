@@ -109,8 +109,38 @@ def open_images(directory: Path):
     return dataset
 
 
+FEATURE_CACHE = "features"  # in the grades folder: DIR/rectangle_grades/features.npz + .json
+
+
 def extract_features(directory: Path, graded: dict[int, GradedImage], settings: S.SearchSettings,
                      progress: bool = False) -> ImageFeatures:
+    """Features of every graded rectangle; cached next to the grades, keyed by the search
+    settings and a hash of the grades (a second train or evaluate on the same data reuses them)."""
+    from grasp_daemon.dataset import write_npz
+    from grasp_daemon_plugins.rectangle.grading import GRADES_FOLDER
+
+    digest = hashlib.sha256()
+    for number in sorted(graded):
+        digest.update(np.ascontiguousarray(graded[number].rectangles).tobytes())
+        digest.update(np.ascontiguousarray(graded[number].grades).tobytes())
+    key = {"settings": asdict(settings), "grades_sha256": digest.hexdigest()}
+    cache = directory / GRADES_FOLDER / FEATURE_CACHE
+    if cache.with_suffix(".json").is_file() and cache.with_suffix(".npz").is_file():
+        meta = json.loads(cache.with_suffix(".json").read_text())
+        if meta.get("key") == json.loads(json.dumps(key)):
+            with np.load(cache.with_suffix(".npz"), allow_pickle=False) as data:
+                return ImageFeatures(np.array(data["strips"]), np.array(data["fpfh"]), np.array(data["grades"]),
+                                     np.array(data["image"]), {int(k): v for k, v in meta["objects"].items()})
+    features = _extract_features(directory, graded, settings, progress)
+    if cache.parent.is_dir():
+        write_npz(cache.with_suffix(".npz"), {"strips": features.strips, "fpfh": features.fpfh,
+                                              "grades": features.grades, "image": features.image})
+        cache.with_suffix(".json").write_text(json.dumps({"key": key, "objects": {str(k): v for k, v in features.objects.items()}}))
+    return features
+
+
+def _extract_features(directory: Path, graded: dict[int, GradedImage], settings: S.SearchSettings,
+                      progress: bool = False) -> ImageFeatures:
     dataset = open_images(directory)
     strips, fpfh, grades, images, objects = [], [], [], [], {}
     for done, number in enumerate(dataset.numbers, 1):

@@ -1,0 +1,79 @@
+"""CPU time of the rectangle detector stage per frame, and where it goes.
+
+Renders seeded tabletops (3 objects of random:0-399 by default, 640×480), runs the
+real background and segmentation stages, then times only ``detect`` with
+``time.thread_time`` (CPU time of this thread: steady while other jobs share the
+cores; the stage is single-threaded numpy/OpenCV, but open3d's FPFH may use more
+threads, which thread time does not count, so the wall time is printed too).
+
+    .venv/bin/python benchmarks/rectangle_latency.py --scenes 20 --profile
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import pstats
+import time
+
+import numpy as np
+
+from grasp_daemon.config import load_config, resolve
+from grasp_daemon.pipeline import Pipeline
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.protocol import decode_frame
+from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.types import DetectionInput
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default="config/rectangle.yaml")
+    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--objects", default="random:0-399")
+    parser.add_argument("--objects-per-scene", type=int, default=3)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--profile", action="store_true", help="print cProfile's top functions of the detect calls")
+    args = parser.parse_args()
+
+    config = load_config(args.config)
+    resolved = resolve(config, registered_stages(make_plugin_manager()), args.config)
+    camera = CameraSpec(width=args.width, height=args.height)
+    cpu_ms, wall_ms, segments = [], [], []
+    profile = cProfile.Profile() if args.profile else None
+    for seed in range(args.scenes):
+        pipeline = Pipeline.build(resolved)
+        with TabletopScene(SceneSpec.from_object_spec(args.objects, args.objects_per_scene, seed, camera=camera)) as scene:
+            background = decode_frame(frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None))
+            frame = decode_frame(frame_payload(scene.render(), 1, time.time_ns(), "16UC1", False, None))
+        pipeline.perceive(background)
+        foreground = pipeline.background.apply(frame)
+        segmentation = pipeline.segmenter.segment(frame, foreground)
+        inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=config.gripper.limits())
+        if seed == 0:
+            pipeline.detector.detect(inputs)  # imports and first-call set-up are not a frame's cost
+        if profile:
+            profile.enable()
+        cpu, wall = time.thread_time(), time.perf_counter()
+        pipeline.detector.detect(inputs)
+        cpu_ms.append((time.thread_time() - cpu) * 1000)
+        wall_ms.append((time.perf_counter() - wall) * 1000)
+        if profile:
+            profile.disable()
+        segments.append(len(segmentation.segments))
+        pipeline.close()
+    cpu, wall = np.array(cpu_ms), np.array(wall_ms)
+    print(f"{args.scenes} frames {args.width}x{args.height}, {np.mean(segments):.1f} segments per frame")
+    print(f"detector CPU (thread) ms: p50 {np.percentile(cpu, 50):.1f}  p95 {np.percentile(cpu, 95):.1f}  max {cpu.max():.1f}")
+    print(f"detector wall ms:         p50 {np.percentile(wall, 50):.1f}  p95 {np.percentile(wall, 95):.1f}")
+    if profile:
+        out = io.StringIO()
+        pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(15)
+        print(out.getvalue())
+
+
+if __name__ == "__main__":
+    main()
