@@ -52,6 +52,7 @@ params:
       grasp_depth: 0.5          # fraction of the finger depth below the top surface
       table_clearance: 0.01
       width_margin: 0.01
+      finger_band_m: 0.03       # the fingers' band: wide enough for what stands between them
 
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m

@@ -44,6 +44,8 @@ class RectangleParams(StageParams):
                                description="grasp centre this fraction of the finger depth below the top surface")
     table_clearance: float = Field(default=0.01, ge=0, description="min height of the fingertips above the table, m")
     width_margin: float = Field(default=0.01, ge=0, description="added to the rectangle's opening, m")
+    finger_band_m: float = Field(default=0.03, gt=0,
+                                 description="width of the band the fingers sweep (finger width + clearance), m")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -152,13 +154,26 @@ class RectangleDetector(Detector):
         opening = float(np.linalg.norm(closing_3d))
         if opening < 1e-6:
             return None
-        width = min(opening + self.params.width_margin, inputs.gripper.max_opening)
+        closing_unit = closing_3d / opening
         # Go down into the object by part of the finger depth, but keep the fingertips off the table.
         descend = self.params.grasp_depth * inputs.gripper.finger_depth
         descend = max(0.0, min(descend, top_height - self.params.table_clearance))
         position = surface + approach * descend
+        # The fingers must clear what of the object stands between them: its points above the
+        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
+        # that opens to fit; one that cannot fit in the gripper is dropped.
+        relative = segment.points - position
+        above = relative @ -approach <= 0.005
+        band = np.abs(relative @ np.cross(approach, closing_unit)) <= self.params.finger_band_m / 2
+        along = np.abs(relative[above & band] @ closing_unit)
+        needed = 2 * float(along.max()) if len(along) else 0.0
+        width = max(opening, needed) + self.params.width_margin
+        if width > inputs.gripper.max_opening:
+            if needed + self.params.width_margin > inputs.gripper.max_opening:
+                return None
+            width = inputs.gripper.max_opening
         return GraspPose.from_axes(
-            position, approach, closing_3d / opening,
+            position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
             stamp_ns=frame.header.stamp_ns, segment_id=segment.segment_id,
             extras={
@@ -168,6 +183,8 @@ class RectangleDetector(Detector):
                 "candidates": counts.candidates,
                 "reranked": counts.reranked,
                 "approach_mode": mode,
+                "opening_from_rectangle": opening,
+                "opening_from_points": needed,
             },
         )
 
