@@ -7,13 +7,15 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from synthetic import SMALL_BOX, TALL_BOX, box_of, segment_scene
+from synthetic import Box, box_of, segment_scene
 
 from grasp_daemon.types import DetectionInput, GripperLimits
 from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams
 
 GRIPPER = GripperLimits(max_opening=0.08, finger_depth=0.04)
-BOXES = [SMALL_BOX, TALL_BOX]
+# Flat boxes, like the tuning objects (1.4-3 cm tall); each fits the 8 cm gripper across its short side only.
+BOXES = [Box(center_xy=(0.50, -0.10), size=(0.04, 0.10, 0.025), yaw_deg=30.0, color=(200, 40, 40)),
+         Box(center_xy=(0.62, 0.10), size=(0.05, 0.11, 0.03), yaw_deg=-20.0, color=(40, 180, 60))]
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +36,7 @@ def test_best_rectangle_of_each_box_straddles_it_across_its_short_side(detected)
         assert abs(np.dot(best.closing_axis[:2], box.short_axis[:2])) > np.cos(np.radians(30))
         assert box.short_side <= best.width <= GRIPPER.max_opening
         assert box.contains(np.array([[*best.position[:2], box.top - 0.005]]), tolerance=0.005)[0]
+        assert box.top - GRIPPER.finger_depth <= best.position[2] < box.top
         np.testing.assert_allclose(best.approach, [0, 0, -1], atol=1e-9)
 
 

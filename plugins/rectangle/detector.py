@@ -163,7 +163,7 @@ class RectangleDetector(Detector):
         # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
         # that opens to fit; one that cannot fit in the gripper is dropped.
         relative = segment.points - position
-        above = relative @ -approach <= 0.005
+        above = relative @ -approach >= -0.005  # at or above the fingertips
         band = np.abs(relative @ np.cross(approach, closing_unit)) <= self.params.finger_band_m / 2
         along = np.abs(relative[above & band] @ closing_unit)
         needed = 2 * float(along.max()) if len(along) else 0.0
