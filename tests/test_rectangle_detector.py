@@ -25,19 +25,48 @@ def detected():
     return segmentation, RectangleDetector(RectangleParams()).detect(inputs)
 
 
-def test_best_rectangle_of_each_box_straddles_it_across_its_short_side(detected):
-    segmentation, poses = detected
+def test_best_grasp_of_each_object_lifts_most_tuning_objects_in_simulation():
+    """The first four benchmark scenes (3 random_urdfs 000-399 each, 320x240): the pipeline's
+    best rectangle per segment, executed by the PyBullet gripper, lifts most objects."""
+    import time
 
-    assert {pose.segment_id for pose in poses} == {s.segment_id for s in segmentation.segments} == {0, 1}
-    assert [pose.score for pose in poses] == sorted((pose.score for pose in poses), reverse=True)
-    for segment in segmentation.segments:
-        best = max((p for p in poses if p.segment_id == segment.segment_id), key=lambda p: p.score)
-        box = box_of(segment, BOXES)
-        assert abs(np.dot(best.closing_axis[:2], box.short_axis[:2])) > np.cos(np.radians(30))
-        assert box.short_side <= best.width <= GRIPPER.max_opening
-        assert box.contains(np.array([[*best.position[:2], box.top - 0.005]]), tolerance=0.005)[0]
-        assert box.top - GRIPPER.finger_depth <= best.position[2] < box.top
-        np.testing.assert_allclose(best.approach, [0, 0, -1], atol=1e-9)
+    from conftest import REPO
+
+    from grasp_daemon.benchmark import scene_seeds
+    from grasp_daemon.config import load_config, resolve
+    from grasp_daemon.pipeline import Pipeline
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+    from grasp_daemon.protocol import decode_frame
+    from grasp_daemon.sim.camera import frame_payload
+    from grasp_daemon.sim.gripper import GraspSimulator
+    from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+
+    path = REPO / "config" / "rectangle.yaml"
+    resolved = resolve(load_config(path), registered_stages(make_plugin_manager()), str(path))
+    lifted = tried = 0
+    for seed in scene_seeds(0, 4):
+        pipeline = Pipeline.build(resolved)
+        spec = SceneSpec.from_object_spec("random:0-399", 3, seed, camera=CameraSpec(width=320, height=240))
+        with TabletopScene(spec) as scene:
+            background = decode_frame(frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None))
+            frame = decode_frame(frame_payload(scene.render(), 1, time.time_ns(), "16UC1", False, None))
+            description = scene.scene_description()
+        pipeline.perceive(background)
+        poses = pipeline.perceive(frame).message.poses
+        pipeline.close()
+        best = {}
+        for pose in poses:  # best first
+            best.setdefault(pose.segment_id, pose)
+        simulator = GraspSimulator.from_scene_description(description)
+        try:
+            for pose in best.values():
+                tried += 1
+                lifted += simulator.execute(pose).success
+        finally:
+            simulator.close()
+
+    assert tried >= 10  # nearly every one of the 12 objects got a grasp
+    assert lifted >= 0.65 * tried
 
 
 def test_every_pose_keeps_its_rectangle_and_fits_the_gripper(detected):

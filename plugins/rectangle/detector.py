@@ -106,12 +106,17 @@ class RectangleDetector(Detector):
             depth_m = float(np.median(seg_depth)) if len(seg_depth) else self.params.reference_depth_m
             obj = S.ObjectImage(frame.color, xyz, valid, height, segment.mask, intrinsics.fx, depth_m)
             max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
-            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, self.params.top_k,
+            # More rectangles than kept: those whose object does not fit between the fingers drop out.
+            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 4 * self.params.top_k,
                                             self.params.nms_radius_px, max_width_px)
+            kept = 0
             for rank, rect in enumerate(found):
                 pose = self._pose(rect, rank, counts, segment, inputs, xyz, height)
                 if pose is not None:
                     poses.append(pose)
+                    kept += 1
+                    if kept == self.params.top_k:
+                        break
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
