@@ -24,6 +24,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.haf",
 
     "grasp_daemon_plugins.detector_blind",
+
+    "grasp_daemon_plugins.rectangle.detector",
     "grasp_daemon_plugins.executor_publish",
     "grasp_daemon_plugins.executor_pybullet",
 )
