@@ -1,4 +1,8 @@
-"""One frame through the stages: background → segmentation → detector → grasp filter → executor."""
+"""One frame through the stages: background → segmentation → detector → safety gate → executor.
+
+The safety gate (grasp_daemon/safety.py, which applies the grasp filter) is the last step before
+publishing and runs again on whatever is handed to the executor, so no pose reaches either unchecked.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,7 @@ import time
 from dataclasses import dataclass, replace
 
 from grasp_daemon.config import ResolvedConfig
-from grasp_daemon.grasp_filter import filter_grasps
+from grasp_daemon.safety import SafetyGate
 from grasp_daemon.stages import (
     BackgroundModel,
     Detector,
@@ -48,6 +52,11 @@ class Pipeline:
         return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"])
 
     @property
+    def gate(self) -> SafetyGate:
+        config = self.resolved.config
+        return SafetyGate(config.grasp_filter, config.gripper.max_opening)
+
+    @property
     def detector_name(self) -> str:
         return self.resolved.config.detector
 
@@ -68,7 +77,8 @@ class Pipeline:
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(DetectionInput(frame, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
-            kept, filtered_out = filter_grasps(proposed, config.grasp_filter, config.gripper.max_opening)
+            kept, filtered_out = self.gate.admit(proposed)
+            # Scores are finite once through the gate, so the sort is total and the cut keeps the best.
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())
         message = GraspMessage(
@@ -84,12 +94,14 @@ class Pipeline:
     def execute(self, perceived: PipelineResult) -> PipelineResult:
         """Hand the published poses to the executor; returns the result with its executions."""
         latency: dict[str, float] = {}
+        # Callers may hand over poses of their choosing (the benchmark does): they pass the gate too.
+        poses, _ = self.gate.admit(perceived.message.poses)
         with _Timed("executor", perceived.frame, latency):
             executions = self.executor.execute(
                 ExecutionInput(
                     perceived.frame,
                     perceived.segmentation.segments,
-                    tuple(perceived.message.poses),
+                    tuple(poses),
                     perceived.segmentation.table,
                 )
             )

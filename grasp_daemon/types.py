@@ -31,6 +31,7 @@ PROTOCOL_VERSION = "grasp-daemon/rgbd/1"
 ColorEncoding = Literal["rgb8", "bgr8"]
 DepthEncoding = Literal["16UC1", "32FC1"]
 
+INT64_MAX = 2**63 - 1  # ids and stamps are int64 on the wire (ROS 2, MCAP)
 COLOR_CHANNELS = 3
 DEPTH_BYTES_PER_PIXEL = {"16UC1": 2, "32FC1": 4}
 DEPTH_DTYPES = {"16UC1": np.dtype("<u2"), "32FC1": np.dtype("<f4")}
@@ -248,11 +249,11 @@ class GraspPose(_Strict):
     )
     approach: Vector3 = Field(min_length=3, max_length=3, description="unit vector the hand moves along")
     closing_axis: Vector3 = Field(min_length=3, max_length=3, description="unit vector the fingers close along")
-    width: float = Field(ge=0, description="opening width needed, m")
-    score: float = Field(description="detector's confidence; higher is better")
+    width: float = Field(ge=0, allow_inf_nan=False, description="opening width needed, m")
+    score: float = Field(allow_inf_nan=False, description="detector's confidence; higher is better")
     detector: str
-    frame_id: int = Field(ge=0, description="id of the frame the grasp was detected in")
-    stamp_ns: int = Field(ge=0, description="that frame's timestamp")
+    frame_id: int = Field(ge=0, le=INT64_MAX, description="id of the frame the grasp was detected in")
+    stamp_ns: int = Field(ge=0, le=INT64_MAX, description="that frame's timestamp")
     segment_id: int = Field(description="segment the grasp belongs to, -1 if none")
     extras: dict[str, Any] = Field(default_factory=dict, description="detector-specific details")
 
