@@ -140,12 +140,44 @@ def _read_yaml(path: str | Path) -> Any:
     return data
 
 
+# Sections a config file must write out in full: they bound where the arm may go and who may
+# talk to the daemon, so a missing one must not quietly become a built-in default
+# (`: > config.yaml; systemctl reload` would otherwise widen the workspace).
+REQUIRED_IN_FILE: dict[str, tuple[str, ...]] = {
+    "zenoh": ("mode", "listen", "connect"),
+    "keys": tuple(Keys.model_fields),
+    "gripper": tuple(GripperSettings.model_fields),
+    "grasp_filter": tuple(GraspFilterConfig.model_fields),
+}
+
+
+def missing_settings(data: dict[str, Any]) -> list[tuple[str, str]]:
+    """The required sections and settings the file leaves out, one problem each."""
+    problems = []
+    for section, fields in REQUIRED_IN_FILE.items():
+        if section not in data:
+            problems.append((section, f"missing section (must be written out: {', '.join(fields)}; see config/default.yaml)"))
+        elif isinstance(data[section], dict):
+            problems.extend((f"{section}.{name}", "missing (must be written out, no built-in default)")
+                            for name in fields if name not in data[section])
+    return problems
+
+
+def _validate(data: dict[str, Any]) -> tuple[DaemonConfig | None, list[tuple[str, str]]]:
+    problems = missing_settings(data)
+    try:
+        config = DaemonConfig.model_validate(data)
+    except ValidationError as exc:
+        return None, problems + _pydantic_problems(exc)
+    return (None if problems else config), problems
+
+
 def load_config(path: str | Path) -> DaemonConfig:
     """The config file's daemon settings, without checking stage names against the plugins."""
-    try:
-        return DaemonConfig.model_validate(_read_yaml(path))
-    except ValidationError as exc:
-        raise ConfigError(str(path), _pydantic_problems(exc)) from None
+    config, problems = _validate(_read_yaml(path))
+    if problems:
+        raise ConfigError(str(path), problems)
+    return config
 
 
 def _check_stages(
@@ -201,11 +233,9 @@ def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStag
 def load_and_resolve(path: str | Path, registry: dict[tuple[str, str], RegisteredStage]) -> ResolvedConfig:
     """Load and fully check a config file, reporting every problem at once."""
     data = _read_yaml(path)
-    try:
-        config = DaemonConfig.model_validate(data)
-    except ValidationError as exc:
+    config, problems = _validate(data)
+    if problems:
         defaults = DaemonConfig.model_fields
         names = {kind: data.get(kind, defaults[kind].default) for kind in STAGE_KINDS}
-        problems = _pydantic_problems(exc) + _check_stages(names, data.get("params"), registry)[0]
-        raise ConfigError(str(path), problems) from None
+        raise ConfigError(str(path), problems + _check_stages(names, data.get("params"), registry)[0])
     return resolve(config, registry, str(path))

@@ -85,3 +85,26 @@ def test_run_refuses_bad_config_at_start(tmp_path):
     run = subprocess.run([*CLI, "run", "--config", str(path)], capture_output=True, text=True, timeout=120)
     assert run.returncode != 0
     assert f"{path}: segmentation: unknown segmentation plugin 'nosuch'" in run.stderr
+
+
+def test_empty_config_is_refused_naming_every_required_section(tmp_path, registry):
+    path = tmp_path / "empty.yaml"
+    path.write_text("")
+    with pytest.raises(ConfigError) as caught:
+        load_and_resolve(path, registry)
+    for section in ("zenoh", "keys", "gripper", "grasp_filter"):
+        assert f"{path}: {section}: missing section" in str(caught.value)
+
+
+def test_partial_section_is_refused_naming_the_missing_setting(tmp_path, registry):
+    path = variant(tmp_path, lambda c: c["grasp_filter"].pop("workspace_max"))
+    with pytest.raises(ConfigError, match=r"grasp_filter.workspace_max: missing"):
+        load_and_resolve(path, registry)
+
+
+def test_check_config_cli_refuses_an_empty_file(tmp_path):
+    path = tmp_path / "empty.yaml"
+    path.write_text("")
+    run = subprocess.run([*CLI, "check-config", str(path)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1
+    assert f"{path}: grasp_filter: missing section" in run.stderr

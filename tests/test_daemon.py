@@ -230,3 +230,15 @@ def test_failing_executor_is_reported_and_poses_still_published(start_daemon):
     assert "gripper unplugged" in error["message"]
     status = running.status.next(where=lambda s: s["frames_processed"] >= 2)
     assert status["errors"] == 1
+
+
+def test_reload_of_an_emptied_config_is_refused_and_the_running_one_kept(start_daemon):
+    running = start_daemon()
+    learn_background(running)
+    running.config_path.write_text("")  # `: > config.yaml; systemctl reload`
+    running.daemon.request_reload()
+    report = running.errors.next(where=lambda e: e["kind"] == "config_rejected")
+    assert "grasp_filter: missing section" in report["message"] and "running config kept" in report["message"]
+    message = send_and_wait(running, render([SMALL_BOX], frame_id=1))
+    assert len(message["poses"]) == 1
+    assert running.daemon.resolved.config.grasp_filter.workspace_max == [1.0, 0.5, 1.2]
