@@ -58,3 +58,4 @@ ros2:
 max_poses: 10
 status_period_s: 1.0
 min_valid_depth: 0.05
+max_frame_pixels: 2097152   # 2 MP (admits 1920x1080); larger frames are refused as bad_frame

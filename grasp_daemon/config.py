@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage
-from grasp_daemon.protocol import DEFAULT_MIN_VALID_DEPTH
+from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
 from grasp_daemon.ros2 import Ros2Settings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
 from grasp_daemon.types import GripperLimits
@@ -78,6 +78,9 @@ class DaemonConfig(_Section):
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)
+    max_frame_pixels: int = Field(
+        default=DEFAULT_MAX_FRAME_PIXELS, ge=1, le=8192 * 8192, description="larger frames are refused as bad_frame"
+    )
 
     @field_validator("params")
     @classmethod

@@ -191,7 +191,8 @@ class Daemon:
 
     def _handle(self, payload: bytes) -> None:
         try:
-            frame = decode_frame(payload, self.resolved.config.min_valid_depth)
+            config = self.resolved.config
+            frame = decode_frame(payload, config.min_valid_depth, config.max_frame_pixels)
         except FrameError as exc:
             self._report("bad_frame", exc.frame_id, None, exc.problem)
             return

@@ -19,12 +19,14 @@ import struct
 import numpy as np
 from pydantic import ValidationError
 
-from grasp_daemon.types import DEPTH_DTYPES, FrameHeader, Frame
+from grasp_daemon.types import DEPTH_DTYPES, INT64_MAX, Frame, FrameHeader
 
 MAGIC = b"GDF1"
 PREFIX = struct.Struct("<4sI")
 FRAME_ENCODING = "application/x-grasp-daemon-rgbd"
 MAX_HEADER_BYTES = 1 << 20
+# 2 MP (2^21 pixels): admits 1920x1080; larger frames cost seconds and gigabytes per frame.
+DEFAULT_MAX_FRAME_PIXELS = 1 << 21
 # Below this share of measured pixels a frame carries no usable geometry.
 DEFAULT_MIN_VALID_DEPTH = 0.05
 
@@ -59,9 +61,15 @@ def encode_frame(header: FrameHeader, color: np.ndarray, depth: np.ndarray) -> b
     )
 
 
-def _frame_id_of(raw_header: object) -> int | None:
-    if isinstance(raw_header, dict) and isinstance(raw_header.get("frame_id"), int):
-        return raw_header["frame_id"]
+def _frame_id_of(header_bytes: bytes) -> int | None:
+    """The frame id of a header that failed validation, if it has a sane one (for the error report)."""
+    try:
+        raw = json.loads(header_bytes)
+    except (ValueError, RecursionError):  # nesting, huge literals: the strict parser has said why
+        return None
+    frame_id = raw.get("frame_id") if isinstance(raw, dict) else None
+    if isinstance(frame_id, int) and not isinstance(frame_id, bool) and 0 <= frame_id <= INT64_MAX:
+        return frame_id
     return None
 
 
@@ -70,16 +78,30 @@ def _describe_validation(error: ValidationError) -> str:
     for item in error.errors():
         field = ".".join(str(part) for part in item["loc"]) or "header"
         message = item["msg"]
-        if item["type"] == "literal_error" and "encoding" in field:
+        if item["type"] == "json_invalid":
+            field, message = "header", f"not valid JSON ({message.removeprefix('Invalid JSON: ')})"
+        elif item["type"] == "literal_error" and "encoding" in field:
             message = f"unknown encoding {item['input']!r} ({message})"
         elif item["type"] == "extra_forbidden":
             message = "unknown field"
+        elif item["type"] in ("int_type", "float_type", "bool_type", "string_type", "list_type", "dict_type", "model_type"):
+            message += f" (got {_short(item.get('input'))}; types are not coerced)"
         problems.append(f"{field}: {message}")
     return "malformed header: " + "; ".join(problems)
 
 
-def decode_header(payload: bytes) -> tuple[FrameHeader, int]:
-    """The header of a frame payload and the offset where the images start."""
+def _short(value: object) -> str:
+    text = json.dumps(value) if isinstance(value, (str, int, float, bool)) or value is None else type(value).__name__
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def decode_header(payload: bytes, max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXELS) -> tuple[FrameHeader, int]:
+    """The header of a frame payload and the offset where the images start.
+
+    The JSON is validated strictly (``640`` is an integer, ``"640"`` and ``640.0`` are not;
+    NaN/inf and out-of-range numbers are refused), and a frame of more than
+    ``max_frame_pixels`` is refused here, before its images are touched.
+    """
     if len(payload) < PREFIX.size:
         raise FrameError(f"truncated payload: {len(payload)} bytes, less than the {PREFIX.size}-byte prefix")
     magic, header_length = PREFIX.unpack_from(payload)
@@ -90,24 +112,34 @@ def decode_header(payload: bytes) -> tuple[FrameHeader, int]:
     end = PREFIX.size + header_length
     if len(payload) < end:
         raise FrameError(f"truncated payload: header says {header_length} header bytes, only {len(payload) - PREFIX.size} present")
+    header_bytes = payload[PREFIX.size : end]
     try:
-        raw = json.loads(payload[PREFIX.size : end].decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FrameError(f"malformed header: not UTF-8 JSON ({exc})") from None
+        text = header_bytes.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FrameError(f"malformed header: not UTF-8 ({exc})") from None
     try:
-        return FrameHeader.model_validate(raw), end
+        header = FrameHeader.model_validate_json(text, strict=True)
     except ValidationError as exc:
-        raise FrameError(_describe_validation(exc), _frame_id_of(raw)) from None
+        raise FrameError(_describe_validation(exc), _frame_id_of(header_bytes)) from None
+    pixels = header.width * header.height
+    if pixels > max_frame_pixels:
+        raise FrameError(
+            f"frame of {header.width}x{header.height} = {pixels} pixels exceeds max_frame_pixels {max_frame_pixels}",
+            header.frame_id,
+        )
+    return header, end
 
 
-def decode_frame(payload: bytes, min_valid_depth: float = DEFAULT_MIN_VALID_DEPTH) -> Frame:
+def decode_frame(
+    payload: bytes, min_valid_depth: float = DEFAULT_MIN_VALID_DEPTH, max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXELS
+) -> Frame:
     """Parse and check one frame payload.
 
     Depth follows REP 118 for float images: NaN and ±inf mean "no measurement"
     and, like 0, become 0 (missing).  A frame with fewer than ``min_valid_depth``
     of its pixels measured is refused, as are negative depths.
     """
-    header, offset = decode_header(payload)
+    header, offset = decode_header(payload, max_frame_pixels)
     color_end = offset + header.color_nbytes
     expected = color_end + header.depth_nbytes
     if len(payload) != expected:

@@ -43,22 +43,33 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class _Wire(_Strict):
+    """Base for what arrives from the network: no NaN or inf in any float (see also
+    ``protocol.decode_header``, which validates the JSON in strict mode: no coercion)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+MAX_FOCAL_PX = 1e6
+MAX_TRANSLATION_M = 100.0  # camera_to_base translation: a camera farther than this from the base is a unit slip
+
+
 def _finite(values: list[float], what: str) -> list[float]:
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"{what} must be finite numbers")
     return values
 
 
-class Intrinsics(_Strict):
-    """Pinhole intrinsics in pixels."""
+class Intrinsics(_Wire):
+    """Pinhole intrinsics in pixels (the header checks cx, cy against the image size)."""
 
-    fx: float = Field(gt=0)
-    fy: float = Field(gt=0)
+    fx: float = Field(gt=0, le=MAX_FOCAL_PX)
+    fy: float = Field(gt=0, le=MAX_FOCAL_PX)
     cx: float
     cy: float
 
 
-class SceneObject(_Strict):
+class SceneObject(_Wire):
     """One object of a simulated scene, as the simulator placed it."""
 
     name: str
@@ -70,21 +81,21 @@ class SceneObject(_Strict):
     aabb_max: list[float] = Field(min_length=3, max_length=3)
 
 
-class SceneDescription(_Strict):
+class SceneDescription(_Wire):
     """What the simulator knows about the scene: ground truth for tests and the executor."""
 
     source: str = "pybullet"
-    seed: int | None = None
+    seed: int | None = Field(default=None, ge=-INT64_MAX - 1, le=INT64_MAX)
     table_height: float = Field(description="z of the table top in the base frame, m")
     objects: list[SceneObject] = Field(default_factory=list)
 
 
-class FrameHeader(_Strict):
+class FrameHeader(_Wire):
     """The JSON header at the front of every frame sample (docs/protocol.md)."""
 
     protocol: Literal["grasp-daemon/rgbd/1"] = PROTOCOL_VERSION
-    frame_id: int = Field(ge=0, description="increasing per publisher")
-    stamp_ns: int = Field(ge=0, description="capture time, ns since the Unix epoch")
+    frame_id: int = Field(ge=0, le=INT64_MAX, description="increasing per publisher")
+    stamp_ns: int = Field(ge=0, le=INT64_MAX, description="capture time, ns since the Unix epoch")
     width: int = Field(gt=0, le=8192)
     height: int = Field(gt=0, le=8192)
     color_encoding: ColorEncoding = "rgb8"
@@ -111,7 +122,17 @@ class FrameHeader(_Strict):
         if np.linalg.det(rotation) < 0:
             # The classic OpenGL-vs-OpenCV slip (one axis flipped): a mirrored world, wrong poses.
             raise ValueError("camera_to_base rotation is a reflection (determinant -1), not a rotation")
+        if np.linalg.norm(matrix[:3, 3]) > MAX_TRANSLATION_M:
+            raise ValueError(f"camera_to_base translation is more than {MAX_TRANSLATION_M:g} m from the base (metres expected)")
         return value
+
+    @model_validator(mode="after")
+    def _check_principal_point(self) -> "FrameHeader":
+        # Off-centre is fine, but a principal point beyond one image size off the image is an error.
+        cx, cy = self.intrinsics.cx, self.intrinsics.cy
+        if not (-self.width <= cx <= 2 * self.width and -self.height <= cy <= 2 * self.height):
+            raise ValueError(f"intrinsics cx, cy ({cx:g}, {cy:g}) are far outside the {self.width}x{self.height} image")
+        return self
 
     @property
     def color_nbytes(self) -> int:

@@ -242,3 +242,17 @@ def test_reload_of_an_emptied_config_is_refused_and_the_running_one_kept(start_d
     message = send_and_wait(running, render([SMALL_BOX], frame_id=1))
     assert len(message["poses"]) == 1
     assert running.daemon.resolved.config.grasp_filter.workspace_max == [1.0, 0.5, 1.2]
+
+
+def test_hostile_headers_are_bad_frames_with_one_log_line_each(start_daemon, caplog):
+    running = start_daemon()
+    hostile = ['{"frame_id": ' + "[" * 20_000 + "]" * 20_000 + "}", '{"frame_id": ' + "9" * 20_000 + "}"]
+    with caplog.at_level("WARNING", logger="grasp_daemon"):
+        for text in hostile:
+            head = text.encode()
+            running.send(b"GDF1" + struct.pack("<I", len(head)) + head)
+            error = running.errors.next()
+            assert (error["kind"], error["stage"]) == ("bad_frame", None), error
+            assert "malformed header" in error["message"]
+    records = [r for r in caplog.records if r.name == "grasp_daemon"]
+    assert len(records) == 2 and not any(r.exc_info for r in records)

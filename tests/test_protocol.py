@@ -130,3 +130,60 @@ def test_grasp_pose_quaternion_is_the_gripper_frame():
     rotation = matrix_from_quaternion(np.array(pose.orientation))
     assert np.allclose(rotation[:, 2], pose.approach) and np.allclose(rotation[:, 0], pose.closing_axis)
     assert np.allclose(pose.closing_axis, [0, 1, 0])  # made perpendicular to the approach
+
+
+IDENTITY = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+
+
+@pytest.mark.parametrize(
+    "header_change, expected",
+    [
+        ({"width": "8"}, "width: Input should be a valid integer"),  # types are checked, not coerced
+        ({"height": 6.0}, "height: Input should be a valid integer"),
+        ({"background": "yes"}, "background: Input should be a valid boolean"),
+        ({"background": 1}, "background: Input should be a valid boolean"),
+        ({"camera_to_base": [["1", 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "camera_to_base.0.0"),
+        ({"intrinsics": {"fx": 10.0, "fy": 10.0, "cx": float("nan"), "cy": 3.0}}, "intrinsics.cx: Input should be a finite number"),
+        ({"intrinsics": {"fx": float("inf"), "fy": 10.0, "cx": 4.0, "cy": 3.0}}, "intrinsics.fx"),
+        ({"intrinsics": {"fx": 10.0, "fy": 10.0, "cx": 4.0e9, "cy": 3.0}}, "cx, cy .* far outside"),
+        ({"camera_to_base": [[1, 0, 0, 5e4], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "more than 100 m"),
+        ({"stamp_ns": 2**63}, "stamp_ns: Input should be less than or equal to"),  # int64
+    ],
+)
+def test_header_types_and_ranges_are_checked_strictly(header_change, expected):
+    header = {**header_dict(frame_id=5), **header_change}
+    payload = hand_built(header, np.zeros((6, 8, 3), np.uint8), np.full((6, 8), 500, "<u2"))
+    with pytest.raises(FrameError, match=expected) as caught:
+        decode_frame(payload)
+    assert caught.value.frame_id == 5
+
+
+def raw_header_payload(text: str) -> bytes:
+    head = text.encode()
+    return b"GDF1" + struct.pack("<I", len(head)) + head
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ('{"frame_id": ' + "[" * 50_000 + "]" * 50_000 + "}", "recursion limit exceeded"),
+        ('{"frame_id": ' + "9" * 50_000 + "}", "number out of range"),
+        ('{"frame_id": 1e999}', "frame_id"),
+    ],
+)
+def test_hostile_json_headers_are_malformed_not_crashes(text, expected):
+    with pytest.raises(FrameError, match=f"malformed header: .*{expected}") as caught:
+        decode_frame(raw_header_payload(text))
+    assert caught.value.frame_id is None
+
+
+def test_frames_over_max_frame_pixels_are_refused_before_their_images_are_read():
+    header = header_dict(frame_id=7, width=4096, height=4096, intrinsics={"fx": 3000.0, "fy": 3000.0, "cx": 2048.0, "cy": 2048.0})
+    # Only the header is sent: the cap must refuse the frame before looking at (or allocating) the images.
+    with pytest.raises(FrameError, match="4096x4096 = 16777216 pixels exceeds max_frame_pixels 2097152") as caught:
+        decode_frame(raw_header_payload(json.dumps(header)))
+    assert caught.value.frame_id == 7
+    small = hand_built(header_dict(frame_id=8), np.zeros((6, 8, 3), np.uint8), np.full((6, 8), 500, "<u2"))
+    with pytest.raises(FrameError, match="exceeds max_frame_pixels 47"):
+        decode_frame(small, max_frame_pixels=47)
+    assert decode_frame(small, max_frame_pixels=48).frame_id == 8
