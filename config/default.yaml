@@ -57,5 +57,6 @@ ros2:
 
 max_poses: 10
 status_period_s: 1.0
+frame_deadline_s: 2.0      # a frame in the stages longer than this: stage_timeout, status stalled
 min_valid_depth: 0.05
 max_frame_pixels: 2097152   # 2 MP (admits 1920x1080); larger frames are refused as bad_frame

@@ -2,9 +2,13 @@
 
 Threads: Zenoh calls :meth:`LatestFrame.offer` from its own thread for every
 sample (it only swaps a reference, never blocks); a status thread publishes
-counters every ``status_period_s``; the processing loop (the caller of
-:meth:`Daemon.run`) decodes and processes the newest frame, and is the only
-place that pings the systemd watchdog, so a hung pipeline gets restarted.
+counters every ``status_period_s``; a pipeline thread decodes and processes the
+newest frame (and applies reloads between frames); the caller of
+:meth:`Daemon.run` supervises: it notices a frame that has been in the stages
+longer than ``frame_deadline_s`` (reports ``stage_timeout``, marks the status
+``stalled``, withdraws the liveliness token until the frame is done), pings the
+systemd watchdog only while nothing is stalled, and stays responsive to
+SIGTERM whatever a stage does.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import zenoh
 
 from grasp_daemon import __version__
 from grasp_daemon.config import ConfigError, ResolvedConfig, load_and_resolve
-from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure
+from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure, stage_in_progress
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import FrameError, decode_frame
 from grasp_daemon.ros2 import Ros2GraspPublisher
@@ -34,6 +38,10 @@ log = logging.getLogger("grasp_daemon")
 
 LATENCY_WINDOW = 500  # frames kept for the status percentiles
 RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2")  # bound to the session
+SUPERVISE_PERIOD_S = 0.1
+# On stop, how long the pipeline thread may take to finish its frame before the session is
+# closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
+STOP_GRACE_S = 0.5
 
 
 class LatestFrame:
@@ -107,6 +115,13 @@ class Daemon:
         self._reload_requested = threading.Event()
         self._ready = threading.Event()
         self._session: zenoh.Session | None = None
+        self._token: zenoh.LivelinessToken | None = None
+        self._counter_lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._frame_started: float | None = None  # monotonic time the frame now in the stages arrived there
+        self._frame_in_progress: int | None = None
+        self._last_answered: float | None = None
+        self.stalled = False
 
     @classmethod
     def from_config_file(cls, path: str | Path) -> "Daemon":
@@ -122,35 +137,71 @@ class Daemon:
             signal.signal(signal.SIGINT, lambda *_: self.stop())
             signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
         status_thread = threading.Thread(target=self._status_loop, name="status", daemon=True)
+        # A daemon thread: a stage that never returns must not keep the process alive after SIGTERM.
+        self._worker = threading.Thread(target=self._process_loop, name="pipeline", daemon=True)
         ping_every = watchdog_interval()
-        wait = min(0.2, ping_every) if ping_every else 0.2
         last_ping = 0.0
         try:
             self._open()
             status_thread.start()
+            self._worker.start()
             self.notifier.ready(f"grasp-daemon {__version__}: detector {self.pipeline.detector_name}")
             self._ready.set()
             log.info("ready: listening on %s, detector %s", self.keys.frames, self.pipeline.detector_name)
-            while not self._stop.is_set():
-                if ping_every and time.monotonic() - last_ping >= ping_every:
+            while True:
+                try:
+                    self._supervise()
+                except Exception as exc:  # the supervisor must outlive anything
+                    log.error("supervising the pipeline failed: %s: %s", type(exc).__name__, exc)
+                # A stalled pipeline gets no pings: systemd restarts it if it never recovers.
+                if ping_every and not self.stalled and time.monotonic() - last_ping >= ping_every:
                     self.notifier.watchdog()
                     last_ping = time.monotonic()
-                try:  # last line of defence: the loop must outlive any frame and any reload
-                    if self._reload_requested.is_set():
-                        self._reload()
-                    payload = self.inbox.take(wait)
-                    if payload is not None:
-                        self._handle(payload)
-                except Exception as exc:
-                    log.exception("unexpected failure in the processing loop")
-                    self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
+                if self._stop.wait(min(SUPERVISE_PERIOD_S, ping_every) if ping_every else SUPERVISE_PERIOD_S):
+                    break
         finally:
             self.notifier.stopping()
             self._stop.set()
             if status_thread.is_alive():
-                status_thread.join(timeout=2)
-            self._close()
+                status_thread.join(timeout=1)
+            if self._worker.is_alive():
+                self._worker.join(timeout=STOP_GRACE_S)
+            self._close(pipeline_idle=not self._worker.is_alive())
             log.info("stopped after %d frames", self.frames_processed)
+
+    def _process_loop(self) -> None:
+        while not self._stop.is_set():
+            try:  # last line of defence: the loop must outlive any frame and any reload
+                if self._reload_requested.is_set():
+                    self._reload()
+                payload = self.inbox.take(0.2)
+                if payload is None:
+                    continue
+                self._frame_started, self._frame_in_progress = time.monotonic(), None
+                try:
+                    self._handle(payload)
+                finally:
+                    self._frame_started = None
+                    self._last_answered = time.monotonic()
+            except Exception as exc:
+                log.error("unexpected failure in the processing loop: %s: %s", type(exc).__name__, exc)
+                self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
+
+    def _supervise(self) -> None:
+        """Mark the pipeline stalled while a frame overruns frame_deadline_s, and ok once it is done."""
+        started, deadline = self._frame_started, self.resolved.config.frame_deadline_s
+        overrun = started is not None and time.monotonic() - started > deadline
+        if overrun and not self.stalled:
+            self.stalled = True
+            stage = stage_in_progress(self._worker) or "daemon"
+            self._withdraw_token()
+            self._report("stage_timeout", self._frame_in_progress, stage,
+                         f"still in stage {stage} after {deadline:g} s (frame_deadline_s); "
+                         "liveliness withdrawn until the frame is done")
+        elif not overrun and self.stalled:
+            self.stalled = False
+            self._declare_token()
+            log.info("the stalled frame is done: processing again, liveliness declared")
 
     def stop(self) -> None:
         self._stop.set()
@@ -174,14 +225,26 @@ class Daemon:
             for name in ("grasps", "executions", "status", "errors")
         }
         self._ros2 = Ros2GraspPublisher(self._session, config.ros2) if config.ros2.enabled else None
-        self._token = self._session.liveliness().declare_token(config.keys.alive)
+        self._declare_token()
         self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
 
-    def _close(self) -> None:
-        try:
-            self.pipeline.close()
-        except Exception:
-            log.exception("closing the pipeline failed")
+    def _declare_token(self) -> None:
+        if self._session is not None and self._token is None:
+            self._token = self._session.liveliness().declare_token(self.keys.alive)
+
+    def _withdraw_token(self) -> None:
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+
+    def _close(self, pipeline_idle: bool = True) -> None:
+        if pipeline_idle:
+            try:
+                self.pipeline.close()
+            except Exception:
+                log.exception("closing the pipeline failed")
+        else:  # closing an executor under a running stage could crash it; the process ends anyway
+            log.warning("a stage (%s) was still running at stop; pipeline not closed", stage_in_progress(self._worker))
         if self._session is not None:
             # Closing the session undeclares everything declared on it.
             self._session.close()
@@ -196,6 +259,7 @@ class Daemon:
         except FrameError as exc:
             self._report("bad_frame", exc.frame_id, None, exc.problem)
             return
+        self._frame_in_progress = frame.frame_id
         try:
             perceived = self.pipeline.perceive(frame)
         except StageFailure as exc:
@@ -228,7 +292,8 @@ class Daemon:
             self._report("stage_failed", result.frame.frame_id, "frame_processed hook", f"{type(exc).__name__}: {exc}")
 
     def _report(self, kind: str, frame_id: int | None, stage: str | None, message: str) -> None:
-        self.errors += 1
+        with self._counter_lock:  # reported from the pipeline and the supervising thread
+            self.errors += 1
         report = ErrorReport(kind=kind, frame_id=frame_id, stage=stage, message=message, stamp_ns=time.time_ns())
         log.warning("%s: frame %s%s: %s", kind, frame_id, f", stage {stage}" if stage else "", message)
         if self._session is not None:
@@ -241,7 +306,10 @@ class Daemon:
     # --- status and reload -----------------------------------------------------------------
 
     def status(self) -> DaemonStatus:
+        answered = self._last_answered
         return DaemonStatus(
+            state="stalled" if self.stalled else "ok",
+            last_frame_age_s=None if answered is None else round(time.monotonic() - answered, 3),
             uptime_s=round(time.monotonic() - self.started, 3),
             frames_received=self.inbox.received,
             frames_processed=self.frames_processed,

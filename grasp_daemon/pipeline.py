@@ -6,6 +6,7 @@ publishing and runs again on whatever is handed to the executor, so no pose reac
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -108,6 +109,14 @@ class Pipeline:
         return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
 
 
+_stage_in_progress: dict[int, str] = {}  # thread id -> the stage it is running now
+
+
+def stage_in_progress(thread: threading.Thread) -> str | None:
+    """The stage ``thread`` is inside right now, if any (the daemon names it when a frame overruns)."""
+    return _stage_in_progress.get(thread.ident) if thread.ident is not None else None
+
+
 class _Timed:
     """Times one stage into ``latency`` and turns its exception into a :class:`StageFailure`."""
 
@@ -115,9 +124,11 @@ class _Timed:
         self.stage, self.frame, self.latency = stage, frame, latency
 
     def __enter__(self) -> None:
+        _stage_in_progress[threading.get_ident()] = self.stage
         self.started = time.perf_counter()
 
     def __exit__(self, exc_type, exc, traceback) -> bool:
+        _stage_in_progress.pop(threading.get_ident(), None)
         if exc is not None and isinstance(exc, Exception):  # a plugin may raise anything; the daemon goes on
             raise StageFailure(self.stage, self.frame.frame_id, exc) from exc
         self.latency[self.stage] = (time.perf_counter() - self.started) * 1e3

@@ -387,6 +387,10 @@ class StageLatency(_Strict):
 class DaemonStatus(_Strict):
     """Published every second on ``grasp_daemon/status``."""
 
+    state: Literal["ok", "stalled"] = Field(
+        description="stalled while a frame has been in the stages for longer than frame_deadline_s"
+    )
+    last_frame_age_s: float | None = Field(description="seconds since the last frame was answered; null before the first")
     uptime_s: float
     frames_received: int
     frames_processed: int
@@ -399,7 +403,7 @@ class DaemonStatus(_Strict):
 class ErrorReport(_Strict):
     """Published on ``grasp_daemon/errors`` for every rejected frame or failed stage."""
 
-    kind: Literal["bad_frame", "stage_failed", "config_rejected", "executor_failed"]
+    kind: Literal["bad_frame", "stage_failed", "stage_timeout", "config_rejected", "executor_failed"]
     frame_id: int | None = Field(description="id of the frame, when it could be read")
     stage: str | None = None
     message: str
