@@ -23,7 +23,7 @@ from grasp_daemon.sdnotify import SystemdNotifier, watchdog_interval
 ROOT = Path(__file__).resolve().parents[1]
 UNIT = ROOT / "systemd" / "grasp-daemon.service"
 INSTALLED_BINARY = "/opt/grasp-daemon/.venv/bin/grasp-daemon"
-MAX_EXPOSURE = 2.0
+MAX_EXPOSURE = 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -127,7 +127,9 @@ def test_unit_has_the_contract_the_daemon_relies_on() -> None:
     assert d["NotifyAccess"] == ["main"]
     assert d["WatchdogSec"] == ["10"]
     assert d["Restart"] == ["on-failure"]
-    assert d["TimeoutStopSec"] == ["5"]
+    assert d["TimeoutStopSec"] == ["5"]  # the daemon exits within 2 s of SIGTERM, hung stage included
+    # Sized for max_frame_pixels' default (2 MP peaks at ~0.8 GB): a bigger frame is refused, a leak is bounded.
+    assert d["MemoryMax"] == ["1536M"] and d["MemoryHigh"] == ["1200M"]
     assert d["DynamicUser"] == ["yes"]
     assert d["IPAddressDeny"] == ["any"]
     assert d["IPAddressAllow"] == ["localhost"]
