@@ -15,12 +15,24 @@ from grasp_daemon.protocol import FRAME_ENCODING
 log = logging.getLogger(__name__)
 
 
+# A lost link (router or daemon restarted) is retried at least every second, so
+# traffic flows again within about a second of the other end being back.
+RECONNECT_PERIOD_MAX_MS = 1000
+
+
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(settings.mode))
     config.insert_json5("listen/endpoints", json.dumps(settings.listen))
     config.insert_json5("connect/endpoints", json.dumps(settings.connect))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    config.insert_json5(
+        "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": RECONNECT_PERIOD_MAX_MS, "period_increase_factor": 2})
+    )
+    if settings.mode == "client":
+        # A client has no link without its router/daemon: wait for it (retrying) instead of
+        # failing at once, so the processes of a topology can be started in any order.
+        config.insert_json5("connect/timeout_ms", "-1")
     return config
 
 
@@ -29,6 +41,8 @@ class TransportError(RuntimeError):
 
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
+    if settings.mode == "client":
+        log.info("connecting to %s (waiting until it is reachable)", ", ".join(settings.connect))
     try:
         return zenoh.open(zenoh_config(settings))
     except zenoh.ZError as exc:
