@@ -7,12 +7,13 @@ keeps every detector's settings.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage
@@ -29,11 +30,62 @@ class _Section(BaseModel):
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+def _readable_file(path: Path | None) -> Path | None:
+    if path is not None and not (path.is_file() and os.access(path, os.R_OK)):
+        raise ValueError(f"{path}: no such file, or not readable by this user")
+    return path
+
+
+class TlsSettings(_Section):
+    """TLS for ``tls/`` endpoints (Zenoh ``transport/link/tls``); PEM files."""
+
+    root_ca_certificate: Path = Field(description="CA that signed the other side's certificate")
+    certificate: Path = Field(description="this side's certificate (presented when listening and, with mutual, connecting)")
+    private_key: Path = Field(description="this side's private key")
+    mutual: bool = Field(default=True, description="require a certificate signed by root_ca_certificate from every remote")
+
+    @field_validator("root_ca_certificate", "certificate", "private_key")
+    @classmethod
+    def _files(cls, value: Path) -> Path:
+        return _readable_file(value)
+
+
+class UserPasswordSettings(_Section):
+    """Zenoh user/password authentication (``transport/auth/usrpwd``)."""
+
+    user: str | None = Field(default=None, description="this side's user name (to authenticate to a router)")
+    password_file: Path | None = Field(default=None, description="file holding this side's password on its first line")
+    dictionary_file: Path | None = Field(
+        default=None, description="who may connect: one user:password per line (the listening side)"
+    )
+
+    @field_validator("password_file", "dictionary_file")
+    @classmethod
+    def _files(cls, value: Path | None) -> Path | None:
+        return _readable_file(value)
+
+    @model_validator(mode="after")
+    def _pair(self) -> "UserPasswordSettings":
+        if (self.user is None) != (self.password_file is None):
+            raise ValueError("user and password_file go together")
+        if self.user is None and self.dictionary_file is None:
+            raise ValueError("set user + password_file, dictionary_file, or both")
+        return self
+
+    def password(self) -> str | None:
+        return None if self.password_file is None else self.password_file.read_text().splitlines()[0].strip()
+
+
 class ZenohSettings(_Section):
     mode: Literal["peer", "client", "router"] = "peer"
     listen: list[str] = Field(default_factory=list, description="endpoints such as tcp/127.0.0.1:7447")
     connect: list[str] = Field(default_factory=list)
     multicast_scouting: bool = False
+    tls: TlsSettings | None = Field(default=None, description="required by tls/ and quic/ endpoints")
+    auth: UserPasswordSettings | None = None
+    access_control: dict[str, Any] | None = Field(
+        default=None, description="Zenoh's access_control section, passed through (which remote may put/subscribe which keys)"
+    )
 
     @field_validator("listen", "connect")
     @classmethod
@@ -42,6 +94,13 @@ class ZenohSettings(_Section):
             if "/" not in endpoint:
                 raise ValueError(f"endpoint {endpoint!r} must look like tcp/HOST:PORT")
         return value
+
+    @model_validator(mode="after")
+    def _tls_for_tls_endpoints(self) -> "ZenohSettings":
+        secure = [e for e in self.listen + self.connect if e.split("/", 1)[0] in ("tls", "quic")]
+        if secure and self.tls is None:
+            raise ValueError(f"endpoint {secure[0]!r} needs zenoh.tls (root_ca_certificate, certificate, private_key)")
+        return self
 
 
 class Keys(_Section):
@@ -228,9 +287,13 @@ def _check_stages(
 
 def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStage], source: str) -> ResolvedConfig:
     """Check a parsed config's stage names against the installed plugins and validate their params."""
+    from grasp_daemon.transport import check_zenoh_settings  # transport imports this module
+
     problems, stages, stage_params = _check_stages(
         {kind: config.stage_name(kind) for kind in STAGE_KINDS}, config.params, registry
     )
+    if objection := check_zenoh_settings(config.zenoh):
+        problems.append(("zenoh", f"refused by Zenoh: {objection}"))
     if problems:
         raise ConfigError(source, problems)
     return ResolvedConfig(config=config, stage_params=stage_params, stages=stages, source=source)
