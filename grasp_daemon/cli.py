@@ -21,18 +21,20 @@ def _setup_logging(level: str) -> None:
 
 def client_settings(config: DaemonConfig, connect: tuple[str, ...], listen: tuple[str, ...]) -> ZenohSettings:
     """Zenoh settings for a tool that talks to the daemon: connect where the daemon listens
-    (or to the router it connects to), unless endpoints are given.
+    (or to the router it connects to), unless endpoints are given; with the config's TLS and
+    user/password settings.
 
     A tool that only connects is a Zenoh *client*: the peer or router it connects to routes
     for it, so a camera and a recorder both connected to the daemon hear each other.  Two
     *peers* that do not listen never do (peers route only their own traffic)."""
-    if listen:
-        return ZenohSettings(mode="peer", connect=list(connect), listen=list(listen), multicast_scouting=False)
-    if connect:
-        return ZenohSettings(mode="client", connect=list(connect), multicast_scouting=False)
     daemon = config.zenoh
+    security = {"tls": daemon.tls, "auth": daemon.auth, "multicast_scouting": False}
+    if listen:
+        return ZenohSettings(mode="peer", connect=list(connect), listen=list(listen), **security)
+    if connect:
+        return ZenohSettings(mode="client", connect=list(connect), **security)
     targets = [endpoint.replace("0.0.0.0", "127.0.0.1") for endpoint in daemon.listen] or daemon.connect
-    return ZenohSettings(mode="client", connect=targets, multicast_scouting=False)
+    return ZenohSettings(mode="client", connect=targets, **security)
 
 
 def _config_or_defaults(path: str | None) -> DaemonConfig:

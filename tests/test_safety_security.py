@@ -114,3 +114,17 @@ def test_tls_endpoint_without_tls_settings_or_with_missing_files_is_refused(tmp_
            "access_control": {"enabled": True, "rulez": []}}
     with pytest.raises(ConfigError, match=r"zenoh: refused by Zenoh: .*unknown field `rulez`"):
         load_and_resolve(write_config(tmp_path / "acl.yaml", endpoint, zenoh=acl), registry)
+
+
+def test_the_service_docs_access_control_example_is_accepted_by_zenoh():
+    import re
+
+    import yaml
+
+    from conftest import REPO
+    from grasp_daemon.transport import check_zenoh_settings
+
+    text = (REPO / "docs" / "service.md").read_text()
+    example = yaml.safe_load(re.search(r"## Opening the daemon.*?```yaml\n(.*?)```", text, re.S).group(1))["zenoh"]
+    settings = ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:1"], access_control=example["access_control"])
+    assert check_zenoh_settings(settings) is None
