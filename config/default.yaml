@@ -57,6 +57,7 @@ ros2:
 
 max_poses: 10
 status_period_s: 1.0
-frame_deadline_s: 2.0      # a frame in the stages longer than this: stage_timeout, status stalled
+frame_deadline_s: 2.0      # a frame longer than this in background..filter: stage_timeout, status stalled
+executor_deadline_s: 30.0  # likewise for one executor call (the pybullet executor takes seconds per grasp)
 min_valid_depth: 0.05
 max_frame_pixels: 2097152   # 2 MP (admits 1920x1080); larger frames are refused as bad_frame

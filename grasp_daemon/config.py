@@ -137,7 +137,10 @@ class DaemonConfig(_Section):
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     frame_deadline_s: float = Field(
-        default=2.0, gt=0, le=3600, description="a frame longer than this in the stages is a stage_timeout"
+        default=2.0, gt=0, le=3600, description="a frame longer than this in background..filter is a stage_timeout"
+    )
+    executor_deadline_s: float = Field(
+        default=30.0, gt=0, le=3600, description="an executor call longer than this is a stage_timeout"
     )
     min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)
     max_frame_pixels: int = Field(

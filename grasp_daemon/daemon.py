@@ -5,7 +5,7 @@ sample (it only swaps a reference, never blocks); a status thread publishes
 counters every ``status_period_s``; a pipeline thread decodes and processes the
 newest frame (and applies reloads between frames); the caller of
 :meth:`Daemon.run` supervises: it notices a frame that has been in the stages
-longer than ``frame_deadline_s`` (reports ``stage_timeout``, marks the status
+longer than ``frame_deadline_s`` (the executor: ``executor_deadline_s``) (reports ``stage_timeout``, marks the status
 ``stalled``, withdraws the liveliness token until the frame is done), pings the
 systemd watchdog only while nothing is stalled, and stays responsive to
 SIGTERM whatever a stage does.
@@ -188,16 +188,23 @@ class Daemon:
                 self._report("stage_failed", None, "daemon", f"{type(exc).__name__}: {exc}")
 
     def _supervise(self) -> None:
-        """Mark the pipeline stalled while a frame overruns frame_deadline_s, and ok once it is done."""
-        started, deadline = self._frame_started, self.resolved.config.frame_deadline_s
-        overrun = started is not None and time.monotonic() - started > deadline
+        """Mark the pipeline stalled while a frame overruns its deadline, and ok once it is done.
+
+        Perception (background to filter) has ``frame_deadline_s`` from the frame's start; the
+        executor, which may move a (simulated) arm for seconds, has ``executor_deadline_s``."""
+        config, now = self.resolved.config, time.monotonic()
+        started, current = self._frame_started, stage_in_progress(self._worker)
+        if current is not None and current[0] == "executor":
+            stage, deadline, overrun = "executor", config.executor_deadline_s, now - current[1] > config.executor_deadline_s
+        else:
+            stage = current[0] if current is not None else "daemon"
+            deadline = config.frame_deadline_s
+            overrun = started is not None and now - started > deadline
         if overrun and not self.stalled:
             self.stalled = True
-            stage = stage_in_progress(self._worker) or "daemon"
             self._withdraw_token()
             self._report("stage_timeout", self._frame_in_progress, stage,
-                         f"still in stage {stage} after {deadline:g} s (frame_deadline_s); "
-                         "liveliness withdrawn until the frame is done")
+                         f"still in stage {stage} after {deadline:g} s; liveliness withdrawn until the frame is done")
         elif not overrun and self.stalled:
             self.stalled = False
             self._declare_token()
@@ -244,7 +251,8 @@ class Daemon:
             except Exception:
                 log.exception("closing the pipeline failed")
         else:  # closing an executor under a running stage could crash it; the process ends anyway
-            log.warning("a stage (%s) was still running at stop; pipeline not closed", stage_in_progress(self._worker))
+            current = stage_in_progress(self._worker)
+            log.warning("a stage (%s) was still running at stop; pipeline not closed", current[0] if current else "daemon")
         if self._session is not None:
             # Closing the session undeclares everything declared on it.
             self._session.close()

@@ -109,11 +109,12 @@ class Pipeline:
         return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
 
 
-_stage_in_progress: dict[int, str] = {}  # thread id -> the stage it is running now
+_stage_in_progress: dict[int, tuple[str, float]] = {}  # thread id -> (stage it runs now, monotonic start)
 
 
-def stage_in_progress(thread: threading.Thread) -> str | None:
-    """The stage ``thread`` is inside right now, if any (the daemon names it when a frame overruns)."""
+def stage_in_progress(thread: threading.Thread) -> tuple[str, float] | None:
+    """``(stage, monotonic start)`` of the stage ``thread`` is inside right now, if any
+    (the daemon's supervisor uses it to notice and name a stage that overruns)."""
     return _stage_in_progress.get(thread.ident) if thread.ident is not None else None
 
 
@@ -124,7 +125,7 @@ class _Timed:
         self.stage, self.frame, self.latency = stage, frame, latency
 
     def __enter__(self) -> None:
-        _stage_in_progress[threading.get_ident()] = self.stage
+        _stage_in_progress[threading.get_ident()] = (self.stage, time.monotonic())
         self.started = time.perf_counter()
 
     def __exit__(self, exc_type, exc, traceback) -> bool:

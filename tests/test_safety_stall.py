@@ -119,3 +119,33 @@ def test_sigterm_ends_the_daemon_within_2_s_while_a_stage_hangs(tmp_path):
         session.close()
         if process.poll() is None:
             process.kill()
+
+
+class SlowExecutor:
+    """Takes 2.5 s per frame with poses, like the simulated arm lifting an object."""
+
+    def __init__(self, params):
+        pass
+
+    def execute(self, inputs):
+        if inputs.poses:
+            time.sleep(2.5)
+        return []
+
+    def close(self):
+        pass
+
+
+class SlowExecutorPlugin:
+    @hookimpl
+    def grasp_daemon_register_stages(self):
+        return [StageSpec("executor", "slow", StageParams, SlowExecutor, "2.5 s per frame")]
+
+
+def test_the_executor_has_its_own_deadline(start_daemon):
+    running = start_daemon((SlowExecutorPlugin(),), executor="slow", frame_deadline_s=1.5, executor_deadline_s=2.0)
+    learn_background(running)
+    assert len(send_and_wait(running, render([SMALL_BOX], frame_id=1))["poses"]) == 1
+    timeout = running.errors.next(where=lambda e: e["kind"] == "stage_timeout")
+    assert (timeout["frame_id"], timeout["stage"]) == (1, "executor")
+    assert "after 2 s" in timeout["message"]  # executor_deadline_s, not frame_deadline_s
