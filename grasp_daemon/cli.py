@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -73,7 +74,13 @@ def run(config_path: str) -> None:
     """Run the daemon until SIGTERM; SIGHUP reloads the config."""
     from grasp_daemon.daemon import Daemon
 
-    Daemon.from_config_file(config_path).run()
+    daemon = Daemon.from_config_file(config_path)
+    daemon.run()
+    if daemon.stage_abandoned:
+        # The session is closed; interpreter teardown with a thread still inside a plugin can
+        # take seconds or hang, and SIGTERM must end the process within 2 s.
+        logging.shutdown()
+        os._exit(0)
 
 
 @main.command("check-config")

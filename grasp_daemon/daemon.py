@@ -41,7 +41,7 @@ RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2")  # bound to
 SUPERVISE_PERIOD_S = 0.1
 # On stop, how long the pipeline thread may take to finish its frame before the session is
 # closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
-STOP_GRACE_S = 0.5
+STOP_GRACE_S = 0.3
 
 
 class LatestFrame:
@@ -168,6 +168,11 @@ class Daemon:
                 self._worker.join(timeout=STOP_GRACE_S)
             self._close(pipeline_idle=not self._worker.is_alive())
             log.info("stopped after %d frames", self.frames_processed)
+
+    @property
+    def stage_abandoned(self) -> bool:
+        """True after :meth:`run` when a stage was still running at stop (its thread is left behind)."""
+        return self._worker is not None and self._worker.is_alive()
 
     def _process_loop(self) -> None:
         while not self._stop.is_set():
