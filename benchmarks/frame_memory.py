@@ -1,0 +1,63 @@
+"""Peak RSS and CPU of the default pipeline on one frame of a given size (sizes MemoryMax for max_frame_pixels).
+
+    nice -n 10 .venv/bin/python benchmarks/frame_memory.py 1920 1080
+
+The frames (background, then two boxes) are rendered by a child process, so the renderer's
+own memory does not count; this process only decodes and perceives them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+RENDER = """
+import sys
+sys.path.insert(0, sys.argv[4])
+import numpy as np
+from grasp_daemon.protocol import encode_frame
+from synthetic import SMALL_BOX, TALL_BOX, render
+width, height = int(sys.argv[1]), int(sys.argv[2])
+def payload(frame):
+    return np.frombuffer(encode_frame(frame.header, frame.color, np.round(frame.depth * 1000).astype("<u2")), np.uint8)
+np.savez(sys.argv[3], background=payload(render(width=width, height=height, frame_id=0, background=True)),
+         scene=payload(render([SMALL_BOX, TALL_BOX], width=width, height=height, frame_id=1)))
+"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("width", type=int)
+    parser.add_argument("height", type=int)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as directory:
+        frames = Path(directory) / "frames.npz"
+        subprocess.run([sys.executable, "-c", RENDER, str(args.width), str(args.height), str(frames), str(REPO / "tests")], check=True)
+        data = np.load(frames)
+        background, scene = data["background"].tobytes(), data["scene"].tobytes()
+    from grasp_daemon.config import load_and_resolve
+    from grasp_daemon.pipeline import Pipeline
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+    from grasp_daemon.protocol import decode_frame
+
+    pipeline = Pipeline.build(load_and_resolve(REPO / "config" / "default.yaml", registered_stages(make_plugin_manager())))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024
+    pipeline.perceive(decode_frame(background, max_frame_pixels=args.width * args.height))
+    started = time.process_time()
+    poses = pipeline.perceive(decode_frame(scene, max_frame_pixels=args.width * args.height)).message.poses
+    cpu = time.process_time() - started
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024
+    print(f"{args.width}x{args.height}: peak RSS {peak} MB (after start-up {before} MB), "
+          f"scene frame {cpu:.2f} s CPU, {len(poses)} poses")
+
+
+if __name__ == "__main__":
+    main()
