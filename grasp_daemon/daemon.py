@@ -199,12 +199,16 @@ class Daemon:
         executor, which may move a (simulated) arm for seconds, has ``executor_deadline_s``."""
         config, now = self.resolved.config, time.monotonic()
         started, current = self._frame_started, stage_in_progress(self._worker)
-        if current is not None and current[0] == "executor":
-            stage, deadline, overrun = "executor", config.executor_deadline_s, now - current[1] > config.executor_deadline_s
+        if started is None:
+            stage, deadline, overrun = "daemon", 0.0, False  # no frame in hand
+        elif current is None:
+            return  # between two stages (or publishing): no change either way
+        elif current[0] == "executor":
+            stage, deadline = "executor", config.executor_deadline_s
+            overrun = now - current[1] > deadline
         else:
-            stage = current[0] if current is not None else "daemon"
-            deadline = config.frame_deadline_s
-            overrun = started is not None and now - started > deadline
+            stage, deadline = current[0], config.frame_deadline_s
+            overrun = now - started > deadline
         if overrun and not self.stalled:
             self.stalled = True
             self._withdraw_token()
