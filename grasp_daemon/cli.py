@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -23,13 +24,21 @@ def _setup_logging(level: str) -> None:
 
 
 def client_settings(config: DaemonConfig, connect: tuple[str, ...], listen: tuple[str, ...]) -> ZenohSettings:
-    """Zenoh settings for a tool that talks to the daemon: connect where the daemon listens,
-    unless endpoints are given."""
-    if connect or listen:
-        return ZenohSettings(mode="peer", connect=list(connect), listen=list(listen), multicast_scouting=False)
+    """Zenoh settings for a tool that talks to the daemon: connect where the daemon listens
+    (or to the router it connects to), unless endpoints are given; with the config's TLS and
+    user/password settings.
+
+    A tool that only connects is a Zenoh *client*: the peer or router it connects to routes
+    for it, so a camera and a recorder both connected to the daemon hear each other.  Two
+    *peers* that do not listen never do (peers route only their own traffic)."""
     daemon = config.zenoh
+    security = {"tls": daemon.tls, "auth": daemon.auth, "multicast_scouting": False}
+    if listen:
+        return ZenohSettings(mode="peer", connect=list(connect), listen=list(listen), **security)
+    if connect:
+        return ZenohSettings(mode="client", connect=list(connect), **security)
     targets = [endpoint.replace("0.0.0.0", "127.0.0.1") for endpoint in daemon.listen] or daemon.connect
-    return ZenohSettings(mode="peer", connect=targets, multicast_scouting=daemon.multicast_scouting)
+    return ZenohSettings(mode="client", connect=targets, **security)
 
 
 def _config_or_defaults(path: str | None) -> DaemonConfig:
@@ -85,7 +94,13 @@ def run(config_path: str) -> None:
     """Run the daemon until SIGTERM; SIGHUP reloads the config."""
     from grasp_daemon.daemon import Daemon
 
-    Daemon.from_config_file(config_path).run()
+    daemon = Daemon.from_config_file(config_path)
+    daemon.run()
+    if daemon.stage_abandoned:
+        # The session is closed; interpreter teardown with a thread still inside a plugin can
+        # take seconds or hang, and SIGTERM must end the process within 2 s.
+        logging.shutdown()
+        os._exit(0)
 
 
 @main.command("check-config")

@@ -7,16 +7,17 @@ keeps every detector's settings.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
-from grasp_daemon.protocol import DEFAULT_MIN_VALID_DEPTH
+from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
 from grasp_daemon.ros2 import Ros2Settings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
 from grasp_daemon.types import GripperLimits
@@ -29,11 +30,62 @@ class _Section(BaseModel):
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+def _readable_file(path: Path | None) -> Path | None:
+    if path is not None and not (path.is_file() and os.access(path, os.R_OK)):
+        raise ValueError(f"{path}: no such file, or not readable by this user")
+    return path
+
+
+class TlsSettings(_Section):
+    """TLS for ``tls/`` endpoints (Zenoh ``transport/link/tls``); PEM files."""
+
+    root_ca_certificate: Path = Field(description="CA that signed the other side's certificate")
+    certificate: Path = Field(description="this side's certificate (presented when listening and, with mutual, connecting)")
+    private_key: Path = Field(description="this side's private key")
+    mutual: bool = Field(default=True, description="require a certificate signed by root_ca_certificate from every remote")
+
+    @field_validator("root_ca_certificate", "certificate", "private_key")
+    @classmethod
+    def _files(cls, value: Path) -> Path:
+        return _readable_file(value)
+
+
+class UserPasswordSettings(_Section):
+    """Zenoh user/password authentication (``transport/auth/usrpwd``)."""
+
+    user: str | None = Field(default=None, description="this side's user name (to authenticate to a router)")
+    password_file: Path | None = Field(default=None, description="file holding this side's password on its first line")
+    dictionary_file: Path | None = Field(
+        default=None, description="who may connect: one user:password per line (the listening side)"
+    )
+
+    @field_validator("password_file", "dictionary_file")
+    @classmethod
+    def _files(cls, value: Path | None) -> Path | None:
+        return _readable_file(value)
+
+    @model_validator(mode="after")
+    def _pair(self) -> "UserPasswordSettings":
+        if (self.user is None) != (self.password_file is None):
+            raise ValueError("user and password_file go together")
+        if self.user is None and self.dictionary_file is None:
+            raise ValueError("set user + password_file, dictionary_file, or both")
+        return self
+
+    def password(self) -> str | None:
+        return None if self.password_file is None else self.password_file.read_text().splitlines()[0].strip()
+
+
 class ZenohSettings(_Section):
     mode: Literal["peer", "client", "router"] = "peer"
     listen: list[str] = Field(default_factory=list, description="endpoints such as tcp/127.0.0.1:7447")
     connect: list[str] = Field(default_factory=list)
     multicast_scouting: bool = False
+    tls: TlsSettings | None = Field(default=None, description="required by tls/ and quic/ endpoints")
+    auth: UserPasswordSettings | None = None
+    access_control: dict[str, Any] | None = Field(
+        default=None, description="Zenoh's access_control section, passed through (which remote may put/subscribe which keys)"
+    )
 
     @field_validator("listen", "connect")
     @classmethod
@@ -42,6 +94,13 @@ class ZenohSettings(_Section):
             if "/" not in endpoint:
                 raise ValueError(f"endpoint {endpoint!r} must look like tcp/HOST:PORT")
         return value
+
+    @model_validator(mode="after")
+    def _tls_for_tls_endpoints(self) -> "ZenohSettings":
+        secure = [e for e in self.listen + self.connect if e.split("/", 1)[0] in ("tls", "quic")]
+        if secure and self.tls is None:
+            raise ValueError(f"endpoint {secure[0]!r} needs zenoh.tls (root_ca_certificate, certificate, private_key)")
+        return self
 
 
 class Keys(_Section):
@@ -77,7 +136,16 @@ class DaemonConfig(_Section):
     ros2: Ros2Settings = Ros2Settings()
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
+    frame_deadline_s: float = Field(
+        default=2.0, gt=0, le=3600, description="a frame longer than this in background..filter is a stage_timeout"
+    )
+    executor_deadline_s: float = Field(
+        default=30.0, gt=0, le=3600, description="an executor call longer than this is a stage_timeout"
+    )
     min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)
+    max_frame_pixels: int = Field(
+        default=DEFAULT_MAX_FRAME_PIXELS, ge=1, le=8192 * 8192, description="larger frames are refused as bad_frame"
+    )
 
     @field_validator("params")
     @classmethod
@@ -140,12 +208,44 @@ def _read_yaml(path: str | Path) -> Any:
     return data
 
 
+# Sections a config file must write out in full: they bound where the arm may go and who may
+# talk to the daemon, so a missing one must not quietly become a built-in default
+# (`: > config.yaml; systemctl reload` would otherwise widen the workspace).
+REQUIRED_IN_FILE: dict[str, tuple[str, ...]] = {
+    "zenoh": ("mode", "listen", "connect"),
+    "keys": tuple(Keys.model_fields),
+    "gripper": tuple(GripperSettings.model_fields),
+    "grasp_filter": tuple(GraspFilterConfig.model_fields),
+}
+
+
+def missing_settings(data: dict[str, Any]) -> list[tuple[str, str]]:
+    """The required sections and settings the file leaves out, one problem each."""
+    problems = []
+    for section, fields in REQUIRED_IN_FILE.items():
+        if section not in data:
+            problems.append((section, f"missing section (must be written out: {', '.join(fields)}; see config/default.yaml)"))
+        elif isinstance(data[section], dict):
+            problems.extend((f"{section}.{name}", "missing (must be written out, no built-in default)")
+                            for name in fields if name not in data[section])
+    return problems
+
+
+def _validate(data: dict[str, Any]) -> tuple[DaemonConfig | None, list[tuple[str, str]]]:
+    problems = missing_settings(data)
+    try:
+        config = DaemonConfig.model_validate(data)
+    except ValidationError as exc:
+        return None, problems + _pydantic_problems(exc)
+    return (None if problems else config), problems
+
+
 def load_config(path: str | Path) -> DaemonConfig:
     """The config file's daemon settings, without checking stage names against the plugins."""
-    try:
-        return DaemonConfig.model_validate(_read_yaml(path))
-    except ValidationError as exc:
-        raise ConfigError(str(path), _pydantic_problems(exc)) from None
+    config, problems = _validate(_read_yaml(path))
+    if problems:
+        raise ConfigError(str(path), problems)
+    return config
 
 
 def _check_stages(
@@ -191,9 +291,13 @@ def _check_stages(
 
 def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStage], source: str) -> ResolvedConfig:
     """Check a parsed config's stage names against the installed plugins and validate their params."""
+    from grasp_daemon.transport import check_zenoh_settings  # transport imports this module
+
     problems, stages, stage_params = _check_stages(
         {kind: config.stage_name(kind) for kind in STAGE_KINDS}, config.params, registry
     )
+    if objection := check_zenoh_settings(config.zenoh):
+        problems.append(("zenoh", f"refused by Zenoh: {objection}"))
     if problems:
         raise ConfigError(source, problems)
     return ResolvedConfig(config=config, stage_params=stage_params, stages=stages, source=source)
@@ -202,11 +306,9 @@ def resolve(config: DaemonConfig, registry: dict[tuple[str, str], RegisteredStag
 def load_and_resolve(path: str | Path, registry: dict[tuple[str, str], RegisteredStage]) -> ResolvedConfig:
     """Load and fully check a config file, reporting every problem at once."""
     data = _read_yaml(path)
-    try:
-        config = DaemonConfig.model_validate(data)
-    except ValidationError as exc:
+    config, problems = _validate(data)
+    if problems:
         defaults = DaemonConfig.model_fields
         names = {kind: data.get(kind, defaults[kind].default) for kind in STAGE_KINDS}
-        problems = _pydantic_problems(exc) + _check_stages(names, data.get("params"), registry)[0]
-        raise ConfigError(str(path), problems) from None
+        raise ConfigError(str(path), problems + _check_stages(names, data.get("params"), registry)[0])
     return resolve(config, registry, str(path))

@@ -1,12 +1,17 @@
-"""One frame through the stages: background → segmentation → detector → grasp filter → executor."""
+"""One frame through the stages: background → segmentation → detector → safety gate → executor.
+
+The safety gate (grasp_daemon/safety.py, which applies the grasp filter) is the last step before
+publishing and runs again on whatever is handed to the executor, so no pose reaches either unchecked.
+"""
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, replace
 
 from grasp_daemon.config import ResolvedConfig
-from grasp_daemon.grasp_filter import filter_grasps
+from grasp_daemon.safety import SafetyGate
 from grasp_daemon.stages import (
     BackgroundModel,
     Detector,
@@ -48,6 +53,11 @@ class Pipeline:
         return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"])
 
     @property
+    def gate(self) -> SafetyGate:
+        config = self.resolved.config
+        return SafetyGate(config.grasp_filter, config.gripper.max_opening)
+
+    @property
     def detector_name(self) -> str:
         return self.resolved.config.detector
 
@@ -71,7 +81,8 @@ class Pipeline:
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(DetectionInput(seen, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
-            kept, filtered_out = filter_grasps(proposed, config.grasp_filter, config.gripper.max_opening)
+            kept, filtered_out = self.gate.admit(proposed)
+            # Scores are finite once through the gate, so the sort is total and the cut keeps the best.
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())
         message = GraspMessage(
@@ -87,12 +98,14 @@ class Pipeline:
     def execute(self, perceived: PipelineResult) -> PipelineResult:
         """Hand the published poses to the executor; returns the result with its executions."""
         latency: dict[str, float] = {}
+        # Callers may hand over poses of their choosing (the benchmark does): they pass the gate too.
+        poses, _ = self.gate.admit(perceived.message.poses)
         with _Timed("executor", perceived.frame, latency):
             executions = self.executor.execute(
                 ExecutionInput(
                     perceived.frame,
                     perceived.segmentation.segments,
-                    tuple(perceived.message.poses),
+                    tuple(poses),
                     perceived.segmentation.table,
                 )
             )
@@ -106,6 +119,15 @@ def without_ground_truth(frame: Frame) -> Frame:
     return replace(frame, header=frame.header.model_copy(update={"scene": None}))
 
 
+_stage_in_progress: dict[int, tuple[str, float]] = {}  # thread id -> (stage it runs now, monotonic start)
+
+
+def stage_in_progress(thread: threading.Thread) -> tuple[str, float] | None:
+    """``(stage, monotonic start)`` of the stage ``thread`` is inside right now, if any
+    (the daemon's supervisor uses it to notice and name a stage that overruns)."""
+    return _stage_in_progress.get(thread.ident) if thread.ident is not None else None
+
+
 class _Timed:
     """Times one stage into ``latency`` and turns its exception into a :class:`StageFailure`."""
 
@@ -113,9 +135,11 @@ class _Timed:
         self.stage, self.frame, self.latency = stage, frame, latency
 
     def __enter__(self) -> None:
+        _stage_in_progress[threading.get_ident()] = (self.stage, time.monotonic())
         self.started = time.perf_counter()
 
     def __exit__(self, exc_type, exc, traceback) -> bool:
+        _stage_in_progress.pop(threading.get_ident(), None)
         if exc is not None and isinstance(exc, Exception):  # a plugin may raise anything; the daemon goes on
             raise StageFailure(self.stage, self.frame.frame_id, exc) from exc
         self.latency[self.stage] = (time.perf_counter() - self.started) * 1e3

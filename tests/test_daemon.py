@@ -230,3 +230,29 @@ def test_failing_executor_is_reported_and_poses_still_published(start_daemon):
     assert "gripper unplugged" in error["message"]
     status = running.status.next(where=lambda s: s["frames_processed"] >= 2)
     assert status["errors"] == 1
+
+
+def test_reload_of_an_emptied_config_is_refused_and_the_running_one_kept(start_daemon):
+    running = start_daemon()
+    learn_background(running)
+    running.config_path.write_text("")  # `: > config.yaml; systemctl reload`
+    running.daemon.request_reload()
+    report = running.errors.next(where=lambda e: e["kind"] == "config_rejected")
+    assert "grasp_filter: missing section" in report["message"] and "running config kept" in report["message"]
+    message = send_and_wait(running, render([SMALL_BOX], frame_id=1))
+    assert len(message["poses"]) == 1
+    assert running.daemon.resolved.config.grasp_filter.workspace_max == [1.0, 0.5, 1.2]
+
+
+def test_hostile_headers_are_bad_frames_with_one_log_line_each(start_daemon, caplog):
+    running = start_daemon()
+    hostile = ['{"frame_id": ' + "[" * 20_000 + "]" * 20_000 + "}", '{"frame_id": ' + "9" * 20_000 + "}"]
+    with caplog.at_level("WARNING", logger="grasp_daemon"):
+        for text in hostile:
+            head = text.encode()
+            running.send(b"GDF1" + struct.pack("<I", len(head)) + head)
+            error = running.errors.next()
+            assert (error["kind"], error["stage"]) == ("bad_frame", None), error
+            assert "malformed header" in error["message"]
+    records = [r for r in caplog.records if r.name == "grasp_daemon"]
+    assert len(records) == 2 and not any(r.exc_info for r in records)
