@@ -1,0 +1,187 @@
+"""The frame wire format at its edges: a payload of exactly the right length is accepted, one byte
+short or long is refused (by decode_frame and, as ``bad_frame``, by the daemon over Zenoh); the
+prefix, header-length and measured-depth limits, each on both sides."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from grasp_daemon.protocol import MAX_HEADER_BYTES, FrameError, decode_frame, decode_header, encode_frame
+from grasp_daemon.types import FrameHeader
+from synthetic import SMALL_BOX, render
+
+WIDTH, HEIGHT = 8, 6
+PIXELS = WIDTH * HEIGHT
+
+
+def header_dict(frame_id=3, width=WIDTH, height=HEIGHT, **extra) -> dict:
+    return {
+        "frame_id": frame_id, "stamp_ns": 123, "width": width, "height": height,
+        "intrinsics": {"fx": 10.0, "fy": 10.0, "cx": 4.0, "cy": 3.0},
+        "camera_to_base": [[1, 0, 0, 0.5], [0, -1, 0, 0], [0, 0, -1, 1.3], [0, 0, 0, 1]],
+        **extra,
+    }
+
+
+def hand_built(header: dict, color: np.ndarray, depth: np.ndarray) -> bytes:
+    """A payload built from docs/protocol.md alone, without encode_frame."""
+    head = json.dumps(header).encode()
+    return b"GDF1" + struct.pack("<I", len(head)) + head + color.tobytes() + depth.tobytes()
+
+
+def payload(depth_encoding="16UC1", frame_id=3) -> bytes:
+    color = np.arange(PIXELS * 3, dtype=np.uint8).reshape(HEIGHT, WIDTH, 3)
+    depth = np.full((HEIGHT, WIDTH), 700, "<u2") if depth_encoding == "16UC1" else np.full((HEIGHT, WIDTH), 0.7, "<f4")
+    return hand_built(header_dict(frame_id=frame_id, depth_encoding=depth_encoding), color, depth)
+
+
+@pytest.mark.parametrize("depth_encoding, depth_bytes", [("16UC1", 2), ("32FC1", 4)])
+def test_exact_length_is_accepted_and_one_byte_either_way_is_refused(depth_encoding, depth_bytes):
+    exact = payload(depth_encoding, frame_id=17)
+    image_bytes = PIXELS * (3 + depth_bytes)
+
+    frame = decode_frame(exact)
+    assert frame.frame_id == 17 and frame.depth.shape == (HEIGHT, WIDTH)
+    assert np.allclose(frame.depth, 0.7)
+
+    with pytest.raises(FrameError) as short:
+        decode_frame(exact[:-1])
+    assert str(short.value) == (
+        f"frame 17: truncated payload: {image_bytes - 1} image bytes, header implies {PIXELS * 3} color "
+        f"({WIDTH}x{HEIGHT}x3) + {PIXELS * depth_bytes} depth ({depth_encoding})"
+    )
+    with pytest.raises(FrameError) as long:
+        decode_frame(exact + b"\0")
+    assert str(long.value).startswith(f"frame 17: payload longer than its header says: {image_bytes + 1} image bytes")
+    assert short.value.frame_id == long.value.frame_id == 17
+
+
+def test_the_prefix_needs_all_eight_bytes():
+    with pytest.raises(FrameError, match="^frame \\(id unreadable\\): truncated payload: 7 bytes, less than the 8-byte prefix$"):
+        decode_frame(b"GDF1\0\0\0")
+    with pytest.raises(FrameError, match="malformed header: not UTF-8 JSON"):
+        decode_frame(b"GDF1" + struct.pack("<I", 0))  # a complete prefix, an empty header
+
+
+def test_header_length_limit_is_inclusive():
+    at_limit = b"GDF1" + struct.pack("<I", MAX_HEADER_BYTES)
+    with pytest.raises(FrameError, match=f"truncated payload: header says {MAX_HEADER_BYTES} header bytes, only 0 present"):
+        decode_header(at_limit)
+    with pytest.raises(FrameError, match=f"header length {MAX_HEADER_BYTES + 1} exceeds {MAX_HEADER_BYTES} bytes"):
+        decode_header(b"GDF1" + struct.pack("<I", MAX_HEADER_BYTES + 1))
+
+
+def test_header_one_byte_short_is_refused_and_the_exact_header_gives_the_image_offset():
+    exact = payload()
+    (header_length,) = struct.unpack_from("<I", exact, 4)
+
+    header, offset = decode_header(exact[: 8 + header_length])
+    assert offset == 8 + header_length and header.frame_id == 3
+    with pytest.raises(FrameError, match=f"header says {header_length} header bytes, only {header_length - 1} present"):
+        decode_header(exact[: 8 + header_length - 1])
+
+
+def test_magic_is_checked_byte_for_byte():
+    good = payload()
+    for index in range(4):
+        damaged = good[:index] + b"?" + good[index + 1 :]
+        with pytest.raises(FrameError, match="not a grasp-daemon frame"):
+            decode_frame(damaged)
+
+
+def measured(count: int, encoding: str = "32FC1") -> np.ndarray:
+    """A 20x10 depth image with ``count`` measured pixels (NaN elsewhere for floats, 0 for millimetres)."""
+    if encoding == "32FC1":
+        depth = np.full(200, np.nan, "<f4")
+        depth[:count] = 0.8
+    else:
+        depth = np.zeros(200, "<u2")
+        depth[:count] = 800
+    return depth.reshape(10, 20)
+
+
+@pytest.mark.parametrize("encoding", ["32FC1", "16UC1"])
+def test_five_percent_of_measured_pixels_is_enough_and_one_fewer_is_not(encoding):
+    header = header_dict(width=20, height=10, depth_encoding=encoding)
+    color = np.zeros((10, 20, 3), np.uint8)
+
+    frame = decode_frame(hand_built(header, color, measured(10, encoding)))  # 10 of 200 = 5 %
+    assert np.count_nonzero(frame.depth) == 10
+    with pytest.raises(FrameError, match="depth has only 9 of 200 pixels measured"):
+        decode_frame(hand_built(header, color, measured(9, encoding)))
+
+
+def test_the_measured_share_comes_from_the_caller():
+    header = header_dict(width=20, height=10, depth_encoding="32FC1")
+    color = np.zeros((10, 20, 3), np.uint8)
+
+    assert decode_frame(hand_built(header, color, measured(1)), min_valid_depth=0.005).depth.max() == pytest.approx(0.8)
+    with pytest.raises(FrameError, match=r"depth has only 100 of 200 pixels measured \(100 NaN/inf, 0 zero\); need 51%"):
+        decode_frame(hand_built(header, color, measured(100)), min_valid_depth=0.51)
+
+
+def test_negative_depths_are_counted_and_zero_is_missing_not_negative():
+    depth = np.full((HEIGHT, WIDTH), 0.7, "<f4")
+    depth[0, :3] = -0.01
+    with pytest.raises(FrameError, match="^frame 3: depth has 3 negative values$"):
+        decode_frame(hand_built(header_dict(depth_encoding="32FC1"), np.zeros((HEIGHT, WIDTH, 3), np.uint8), depth))
+    depth[0, :3] = 0.0
+    frame = decode_frame(hand_built(header_dict(depth_encoding="32FC1"), np.zeros((HEIGHT, WIDTH, 3), np.uint8), depth))
+    assert np.count_nonzero(frame.depth == 0) == 3
+
+
+def test_millimetres_become_metres_and_channels_keep_their_order():
+    color = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    color[..., 0], color[..., 1], color[..., 2] = 10, 20, 30
+    depth = np.arange(1, PIXELS + 1, dtype="<u2").reshape(HEIGHT, WIDTH) * 100
+
+    rgb = decode_frame(hand_built(header_dict(color_encoding="rgb8"), color, depth))
+    bgr = decode_frame(hand_built(header_dict(color_encoding="bgr8"), color, depth))
+
+    assert rgb.color[0, 0].tolist() == [10, 20, 30] and bgr.color[0, 0].tolist() == [30, 20, 10]
+    assert rgb.depth[0, 0] == pytest.approx(0.1) and rgb.depth[-1, -1] == pytest.approx(PIXELS * 0.1)
+    assert rgb.depth.dtype == np.float32
+
+
+def test_encode_refuses_images_that_do_not_match_the_header():
+    header = FrameHeader.model_validate(header_dict())
+    color, depth = np.zeros((HEIGHT, WIDTH, 3), np.uint8), np.zeros((HEIGHT, WIDTH), "<u2")
+
+    encoded = encode_frame(header, color, depth)
+    (header_length,) = struct.unpack_from("<I", encoded, 4)
+    assert len(encoded) == 8 + header_length + PIXELS * (3 + 2)
+    assert decode_header(encoded) == (header, 8 + header_length)
+    with pytest.raises(ValueError, match="color must be 6x8x3 uint8"):
+        encode_frame(header, color[:, :-1], depth)
+    with pytest.raises(ValueError, match="depth must be 6x8 uint16 for 16UC1"):
+        encode_frame(header, color, depth.astype(np.float32))
+
+
+def payload_of(frame) -> bytes:
+    return encode_frame(frame.header, frame.color, np.round(frame.depth * 1000).astype("<u2"))
+
+
+def send_and_wait(running, frame) -> dict:
+    running.send(payload_of(frame))
+    return running.grasps.next(where=lambda m: m["frame_id"] == frame.frame_id)
+
+
+def test_daemon_reports_one_byte_short_or_long_as_bad_frame_and_answers_the_exact_one(start_daemon):
+    running = start_daemon()
+    assert send_and_wait(running, render(frame_id=0, background=True))["poses"] == []
+    exact = payload_of(render([SMALL_BOX], frame_id=5))
+
+    running.send(exact[:-1])
+    short = running.errors.next(where=lambda m: m["frame_id"] == 5)
+    running.send(exact + b"\0")
+    long = running.errors.next(where=lambda m: m["frame_id"] == 5)
+    message = send_and_wait(running, render([SMALL_BOX], frame_id=5))
+
+    assert (short["kind"], long["kind"]) == ("bad_frame", "bad_frame")
+    assert "truncated payload" in short["message"] and "payload longer than its header says" in long["message"]
+    assert message["frame_id"] == 5 and len(message["poses"]) == 1
+    assert running.errors.drain() == []
