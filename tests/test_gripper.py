@@ -12,11 +12,10 @@ from grasp_daemon.pipeline import Pipeline
 from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
-from grasp_daemon.sim.gripper import GraspSimulator
+from grasp_daemon.sim.gripper import GraspSimParams, GraspSimulator, GripperParams, SimulationParams
 from grasp_daemon.sim.scene import TABLE_HEIGHT, CameraSpec, SceneSpec, TabletopScene
 from grasp_daemon.types import (
     DetectionInput,
-    ExecutionResult,
     Frame,
     GraspPose,
     GripperLimits,
@@ -123,6 +122,64 @@ def test_fingers_landing_on_the_box_collide_on_the_approach(box_sim):
 def test_far_away_and_under_the_table_are_out_of_reach(box_sim):
     assert box_sim.execute(grasp([1.2, 0.6, 0.7])).reason == "out_of_reach"
     assert box_sim.execute(grasp([*BOX_XY, TABLE_HEIGHT - 0.2])).reason == "out_of_reach"
+
+
+def lifted_with(description: SceneDescription, pose: GraspPose = CENTRED, **changes):
+    """The outcome of ``pose`` with some gripper or simulation parameters changed."""
+    gripper = {k: v for k, v in changes.items() if k in GripperParams.model_fields}
+    simulation = {k: v for k, v in changes.items() if k in SimulationParams.model_fields}
+    assert len(gripper) + len(simulation) == len(changes), f"unknown parameter in {changes}"
+    params = GraspSimParams(gripper=GripperParams(**gripper), simulation=SimulationParams(**simulation))
+    with GraspSimulator.from_scene_description(description, params) as simulator:
+        return simulator.execute(pose)
+
+
+def test_a_five_centimetre_lift_is_a_failure_and_twelve_a_success(box_description):
+    """Success means the object rose at least success_height (10 cm), held by both fingers."""
+    low = lifted_with(box_description, lift_height=0.05)
+    high = lifted_with(box_description, lift_height=0.12)
+
+    assert (low.success, low.reason, low.object_name) == (False, "slipped_during_lift", "box")
+    assert low.lift_height == pytest.approx(0.05, abs=0.003)
+    assert low.detail == "only 5.0 cm up"
+    assert (high.success, high.reason, high.detail) == (True, "lifted", "lifted 12.0 cm")
+    assert high.lift_height == pytest.approx(0.12, abs=0.003)
+
+
+def test_the_success_height_comes_from_the_parameters(box_description):
+    outcome = lifted_with(box_description, success_height=0.16)  # the hand lifts 15 cm
+
+    assert (outcome.success, outcome.reason, outcome.detail) == (False, "slipped_during_lift", "only 15.0 cm up")
+    assert outcome.lift_height == pytest.approx(0.15, abs=0.003)
+
+
+def test_a_hand_too_weak_to_rise_does_not_lift(box_description):
+    # An arm force below the hand's weight (~1 kg): the fingers hold the box but nothing rises.
+    outcome = lifted_with(box_description, arm_force=8.0)
+
+    assert (outcome.success, outcome.reason, outcome.detail) == (False, "slipped_during_lift", "only 0.0 cm up")
+    assert abs(outcome.lift_height) < 0.002
+
+
+def test_a_grip_too_weak_to_hold_loses_the_box_during_the_lift(box_description):
+    outcome = lifted_with(box_description, closing_force=0.3)  # friction cannot carry 0.1 kg
+
+    assert (outcome.success, outcome.reason, outcome.object_name) == (False, "slipped_during_lift", "box")
+    assert outcome.detail.startswith("lost contact during the lift, ")
+    assert abs(outcome.lift_height) < 0.01
+    assert outcome.sim_time_s < 0.5  # stopped at once, not after the whole lift and hold
+
+
+def test_lift_and_hold_take_the_simulated_time_their_parameters_say(box_description):
+    default = lifted_with(box_description)  # lift 0.15 m at 0.3 m/s, hold 1 s
+    longer_lift = lifted_with(box_description, lift_height=0.30)
+    shorter_hold = lifted_with(box_description, hold_time=0.5)
+
+    assert all(o.reason == "lifted" for o in (default, longer_lift, shorter_hold))
+    assert longer_lift.lift_height == pytest.approx(0.30, abs=0.003)
+    assert longer_lift.sim_time_s - default.sim_time_s == pytest.approx(0.15 / 0.3, abs=1e-9)
+    assert default.sim_time_s - shorter_hold.sim_time_s == pytest.approx(0.5, abs=1e-9)
+    assert default.final_opening == pytest.approx(BOX_SIZE[1], abs=0.003)  # still closed on the box
 
 
 def test_every_grasp_starts_from_the_same_state(box_sim):
@@ -232,10 +289,11 @@ def test_pca_grasp_on_a_random_urdf_is_executed_with_a_reason(tabletop):
     with GraspSimulator.from_scene_description(perceived.frame.header.scene) as simulator:
         outcome = simulator.execute(best)
 
-    assert outcome.reason in {"lifted", "collision_on_approach", "closed_on_nothing", "slipped_during_lift"}
+    # Scene seed 5 holds random_urdfs 052 and 309; pca's best grasp picks up 309.
+    assert tabletop.object_names == ("random_urdfs/052", "random_urdfs/309")
+    assert (outcome.success, outcome.reason, outcome.object_name) == (True, "lifted", "random_urdfs/309"), outcome.detail
     assert outcome.world == "scene_description"
-    if outcome.reason != "collision_on_approach":
-        assert outcome.object_name in tabletop.object_names
+    assert outcome.lift_height >= 0.10
 
 
 def test_executor_returns_results_for_a_described_frame_and_follows_the_scene():
@@ -257,13 +315,13 @@ def test_executor_returns_results_for_a_described_frame_and_follows_the_scene():
         pipe.close()
         tabletop.close()
 
-    for result in (*executed.executions, *again.executions):
-        assert isinstance(result, ExecutionResult)
-        assert result.executor == "pybullet" and result.world == "scene_description"
-        assert result.sim_time_s >= 0 and result.wall_time_s > 0
-    assert len(executed.executions) == 1
-    assert executed.executions[0].pose == first.message.poses[0]
-    assert executed.executions[0].reason == again.executions[0].reason
+    (result,) = executed.executions
+    assert result.pose == first.message.poses[0]
+    assert (result.success, result.reason, result.object_name) == (True, "lifted", "random_urdfs/309")
+    assert result.executor == "pybullet" and result.world == "scene_description"
+    assert result.sim_time_s > 1.0  # closing, a 0.5 s lift and a 1 s hold
+    (repeat,) = again.executions
+    assert (repeat.success, repeat.object_name) == (True, "random_urdfs/309")  # the same world, the same grasp
 
 
 def test_executor_builds_a_segments_world_without_a_description(tabletop):
@@ -276,6 +334,7 @@ def test_executor_builds_a_segments_world_without_a_description(tabletop):
     finally:
         pipe.close()
 
-    assert 1 <= len(executed.executions) <= 2
-    assert all(result.world == "segments" for result in executed.executions)
-    assert all(not result.success for result in executed.executions[:-1])  # stops at the first success
+    # The best pose lifts its object (segment_0's hull), so the second attempt is never made.
+    (result,) = executed.executions
+    assert (result.success, result.reason, result.object_name, result.world) == (True, "lifted", "segment_0", "segments")
+    assert result.pose == perceived.message.poses[0]
