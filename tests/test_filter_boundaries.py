@@ -93,7 +93,11 @@ def test_the_cone_angle_comes_from_the_config():
 
     assert drop_reason(pose(approach=tilted(59.9, 30)), wide, MAX_OPENING) is None
     assert drop_reason(pose(approach=tilted(60.1, 30)), wide, MAX_OPENING) == "approach_angle"
-    assert drop_reason(pose(approach=tilted(0.1, 0)), GraspFilterConfig(max_approach_angle_deg=0), MAX_OPENING) == "approach_angle"
+    # Angles that are exact in floating point: a pose right on the rim is kept.
+    straight_down_only = GraspFilterConfig(max_approach_angle_deg=0)
+    assert drop_reason(pose(approach=(0.0, 0.0, -1.0)), straight_down_only, MAX_OPENING) is None
+    assert drop_reason(pose(approach=tilted(0.1, 0)), straight_down_only, MAX_OPENING) == "approach_angle"
+    assert drop_reason(pose(approach=(0.0, 1.0, 0.0)), GraspFilterConfig(max_approach_angle_deg=90), MAX_OPENING) is None
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,270 @@
+"""Mutation score of the modules where a wrong line hurts most, with mutmut (too slow for CI).
+
+    .venv/bin/pip install -e '.[test,mutation]'
+    nice -n 10 .venv/bin/python benchmarks/mutation.py                # every module
+    nice -n 10 .venv/bin/python benchmarks/mutation.py protocol ros2  # some of them
+    .venv/bin/python benchmarks/mutation.py --list                    # what each one mutates and runs
+
+Each module runs in its own throw-away copy of the working tree (so runs never touch the
+repository, nor each other), with mutmut configured to mutate that module only (or only the
+functions named below) and to run only the test files that exercise it.  mutmut runs, per
+mutant, only the tests that reached the mutated function.  The score is
+
+    killed (a test failed or timed out) / (mutants - known equivalents)
+
+where a known equivalent is a mutant listed in ``EQUIVALENT`` below with the reason it cannot
+change what a user sees.  Surviving mutants are printed with their diff, for judging.  Exit
+status 1 when a module scores below ``--target`` (default 90 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from dataclasses import dataclass, field
+from fnmatch import fnmatch
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Target:
+    source: str  # the file mutated
+    tests: tuple[str, ...]  # the test files run against it
+    functions: tuple[str, ...] = ()  # mutmut mutant-name globs; empty = every function of the file
+    deselect: tuple[str, ...] = ()  # test ids left out (too slow for a run per mutant)
+    note: str = ""
+
+
+TARGETS = {
+    "grasp_filter": Target(
+        "grasp_daemon/grasp_filter.py",
+        ("tests/test_grasp_filter.py", "tests/test_filter_boundaries.py"),
+    ),
+    "protocol": Target(
+        "grasp_daemon/protocol.py",
+        ("tests/test_protocol.py", "tests/test_protocol_boundaries.py"),
+        # The same checks through the daemon: covered by the decode_frame tests next to it.
+        deselect=("tests/test_protocol_boundaries.py::test_daemon_reports_one_byte_short_or_long_as_bad_frame_and_answers_the_exact_one",),
+    ),
+    "gripper_success_rule": Target(
+        "grasp_daemon/sim/gripper.py",
+        ("tests/test_gripper.py",),
+        functions=("grasp_daemon.sim.gripper.xǁ_GraspRunǁ_lift__mutmut_*", "grasp_daemon.sim.gripper.xǁ_GraspRunǁ_slipped__mutmut_*"),
+        note="the lift and hold check only (_GraspRun._lift, _GraspRun._slipped)",
+    ),
+    "benchmark_rates": Target(
+        "grasp_daemon/benchmark.py",
+        ("tests/test_benchmark.py",),
+        functions=("grasp_daemon.benchmark.x_wilson_interval__mutmut_*", "grasp_daemon.benchmark.xǁBenchmarkǁ_report__mutmut_*"),
+        note="the rates: wilson_interval and Benchmark._report",
+    ),
+    "ros2": Target(
+        "grasp_daemon/ros2.py",
+        ("tests/test_ros2.py",),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Equivalent:
+    """A mutant that cannot change behaviour: matched by module, function and the mutated line."""
+
+    target: str
+    function: str  # mutmut's function part of the name, e.g. "x_drop_reason" or "xǁ_GraspRunǁ_lift"
+    mutated_line: str  # the '+' line of the mutant's diff, stripped
+    why: str
+
+
+EQUIVALENT: tuple[Equivalent, ...] = (
+    Equivalent(
+        "gripper_success_rule", "xǁ_GraspRunǁ_lift",
+        "if self.lift_height > self.motion.success_height and len(fingers) == 2:",
+        "a lift height measured by the physics engine equal to success_height to the last bit does not happen; "
+        "'at least' and 'more than' 10 cm are the same rule",
+    ),
+)
+
+# How mutmut's exit codes read (mutmut.stats.status_by_exit_code, summarised).
+KILLED = {1, 3, 36, -24, 24, 152, 255}  # a test failed, or the mutant hung (timeout)
+SURVIVED = {0}
+NO_TESTS = {5, 33}
+
+
+@dataclass
+class Score:
+    name: str
+    mutants: int = 0
+    killed: int = 0
+    equivalent: list[tuple[str, str]] = field(default_factory=list)
+    survived: list[tuple[str, str]] = field(default_factory=list)  # (mutant, diff)
+    no_tests: list[str] = field(default_factory=list)
+    other: list[tuple[str, int | None]] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def score(self) -> float:
+        judged = self.mutants - len(self.equivalent)
+        return self.killed / judged if judged else 0.0
+
+
+def mutmut_command() -> Path:
+    mutmut = Path(sys.executable).parent / "mutmut"
+    if not mutmut.exists():
+        sys.exit(f"mutmut is not installed next to {sys.executable}: run  .venv/bin/pip install -e '.[test,mutation]'")
+    return mutmut
+
+
+def working_copy(destination: Path) -> None:
+    """The working tree as it is (tracked and new files, not ignored ones), without git or the venv."""
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+        cwd=REPO, check=True, capture_output=True,
+    ).stdout.split(b"\0")
+    for name in filter(None, (f.decode() for f in files)):
+        source = REPO / name
+        if source.is_file():
+            (destination / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, destination / name)
+
+
+def mutmut_config(target: Target) -> str:
+    pytest_args = ["-p", "no:cacheprovider", "-q", "-x"] + [f"--deselect={test}" for test in target.deselect]
+    return textwrap.dedent(f"""
+
+        [tool.mutmut]
+        source_paths = ["grasp_daemon/"]
+        only_mutate = [{json.dumps(target.source)}]
+        pytest_add_cli_args_test_selection = {json.dumps(list(target.tests))}
+        pytest_add_cli_args = {json.dumps(pytest_args)}
+        # Zenoh and PyBullet sessions opened while mutmut collects its stats must not be forked.
+        process_isolation = "forkserver"
+        use_git_change_detection = false
+        """)
+
+
+def run_target(name: str, target: Target, jobs: int, keep: Path | None) -> Score:
+    mutmut = mutmut_command()
+    workdir = Path(tempfile.mkdtemp(prefix=f"mutation-{name}-")) if keep is None else keep / name
+    if keep is not None:
+        shutil.rmtree(workdir, ignore_errors=True)
+        workdir.mkdir(parents=True)
+    started = time.monotonic()
+    try:
+        working_copy(workdir)
+        with open(workdir / "pyproject.toml", "a") as pyproject:
+            pyproject.write(mutmut_config(target))
+        log = workdir / "mutmut.log"
+        with open(log, "w") as out:
+            run = subprocess.run([str(mutmut), "run", "--max-children", str(jobs), *target.functions],
+                                 cwd=workdir, stdout=out, stderr=subprocess.STDOUT)
+        if run.returncode != 0:
+            tail = log.read_text(errors="replace")[-3000:]
+            raise RuntimeError(f"mutmut run for {name} failed (exit {run.returncode}); the end of {log}:\n{tail}")
+        meta = json.loads((workdir / "mutants" / (target.source + ".meta")).read_text())
+        score = Score(name)
+        for mutant, exit_code in sorted(meta["exit_code_by_key"].items(), key=lambda item: _mutant_order(item[0])):
+            if target.functions and not any(fnmatch(mutant, pattern) for pattern in target.functions):
+                continue
+            score.mutants += 1
+            if exit_code in KILLED:
+                score.killed += 1
+            elif exit_code in SURVIVED:
+                diff = subprocess.run([str(mutmut), "show", mutant], cwd=workdir, capture_output=True, text=True).stdout
+                reason = _equivalent(name, mutant, diff)
+                if reason:
+                    score.equivalent.append((mutant, reason))
+                else:
+                    score.survived.append((mutant, diff))
+            elif exit_code in NO_TESTS:
+                score.no_tests.append(mutant)
+            else:
+                score.other.append((mutant, exit_code))
+        score.seconds = time.monotonic() - started
+        return score
+    finally:
+        if keep is None:
+            shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _mutant_order(mutant: str) -> tuple[str, int]:
+    function, _, number = mutant.rpartition("__mutmut_")
+    return function, int(number) if number.isdigit() else 0
+
+
+def _equivalent(target: str, mutant: str, diff: str) -> str:
+    function = mutant.rsplit(".", 1)[-1].rpartition("__mutmut_")[0]
+    added = [line[1:].strip() for line in diff.splitlines() if line.startswith("+") and not line.startswith("+++")]
+    for known in EQUIVALENT:
+        if known.target == target and known.function == function and known.mutated_line in added:
+            return known.why
+    return ""
+
+
+def report(scores: list[Score]) -> str:
+    lines = [
+        "| module | mutants | killed | equivalent | survived | no test reached | score |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for s in scores:
+        lines.append(
+            f"| {s.name} | {s.mutants} | {s.killed} | {len(s.equivalent)} | {len(s.survived)} | "
+            f"{len(s.no_tests)} | {s.score:.1%} |"
+        )
+    for s in scores:
+        if s.equivalent:
+            lines += ["", f"Equivalent in {s.name}:"] + [f"- {mutant}: {why}" for mutant, why in s.equivalent]
+        if s.survived:
+            lines += ["", f"Survived in {s.name}:"]
+            for mutant, diff in s.survived:
+                lines += ["", "```diff", diff.strip(), "```"]
+        if s.no_tests:
+            lines += ["", f"No test reached in {s.name}: " + ", ".join(s.no_tests)]
+        if s.other:
+            lines += ["", f"Other outcomes in {s.name}: " + ", ".join(f"{m} (exit {c})" for m, c in s.other)]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("modules", nargs="*", metavar="MODULE", help=f"some of: {', '.join(TARGETS)} (default: all)")
+    parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2: the CI machine's cores)")
+    parser.add_argument("--target", type=float, default=0.90, help="lowest acceptable score (default 0.90)")
+    parser.add_argument("--keep", type=Path, help="keep each module's working copy under this folder (to inspect)")
+    parser.add_argument("--json", type=Path, help="also write the scores here")
+    parser.add_argument("--list", action="store_true", help="show what each module mutates and runs, then stop")
+    args = parser.parse_args()
+    unknown = [name for name in args.modules if name not in TARGETS]
+    if unknown:
+        parser.error(f"unknown module {', '.join(unknown)} (known: {', '.join(TARGETS)})")
+    names = args.modules or list(TARGETS)
+    if args.list:
+        for name in names:
+            target = TARGETS[name]
+            print(f"{name}: mutates {target.source}{' (' + target.note + ')' if target.note else ''}; runs {', '.join(target.tests)}")
+        return 0
+    scores = []
+    for name in names:
+        print(f"{name}: mutating {TARGETS[name].source} ...", file=sys.stderr, flush=True)
+        scores.append(run_target(name, TARGETS[name], args.jobs, args.keep))
+        print(f"{name}: {scores[-1].score:.1%} in {scores[-1].seconds:.0f} s", file=sys.stderr, flush=True)
+    print(report(scores))
+    if args.json:
+        args.json.write_text(json.dumps([
+            {"module": s.name, "mutants": s.mutants, "killed": s.killed, "equivalent": [m for m, _ in s.equivalent],
+             "survived": [m for m, _ in s.survived], "no_tests": s.no_tests, "score": round(s.score, 4),
+             "seconds": round(s.seconds, 1)}
+            for s in scores
+        ], indent=2) + "\n")
+    return 0 if all(s.score >= args.target for s in scores) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
