@@ -85,6 +85,22 @@ class Equivalent:
 
 EQUIVALENT: tuple[Equivalent, ...] = (
     Equivalent(
+        "protocol", "x_decode_frame",
+        'kind = "truncated payload" if len(payload) <= expected else "payload longer than its header says"',
+        "inside `if len(payload) != expected` the two lengths differ, so < and <= choose alike",
+    ),
+    Equivalent(
+        "protocol", "x_decode_header",
+        'raw = json.loads(payload[PREFIX.size : end].decode("UTF-8"))',
+        "Python's codec names are case-insensitive: the same decoder",
+    ),
+    Equivalent(
+        "protocol", "x_encode_frame",
+        "header_bytes = header.model_dump_json(exclude_none=False).encode()",
+        'only adds "scene": null when a frame has no scene; the header model reads an absent and a null '
+        "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
+    ),
+    Equivalent(
         "gripper_success_rule", "xǁ_GraspRunǁ_lift",
         "if self.lift_height > self.motion.success_height and len(fingers) == 2:",
         "a lift height measured by the physics engine equal to success_height to the last bit does not happen; "

@@ -111,8 +111,13 @@ def test_five_percent_of_measured_pixels_is_enough_and_one_fewer_is_not(encoding
 
     frame = decode_frame(hand_built(header, color, measured(10, encoding)))  # 10 of 200 = 5 %
     assert np.count_nonzero(frame.depth) == 10
-    with pytest.raises(FrameError, match="depth has only 9 of 200 pixels measured"):
+    not_finite = 191 if encoding == "32FC1" else 0  # millimetres have no NaN: missing is 0
+    with pytest.raises(FrameError) as caught:
         decode_frame(hand_built(header, color, measured(9, encoding)))
+    assert caught.value.problem == (
+        f"depth has only 9 of 200 pixels measured ({not_finite} NaN/inf, {191 - not_finite} zero); need 5%"
+    )
+    assert caught.value.frame_id == 3
 
 
 def test_the_measured_share_comes_from_the_caller():
@@ -127,11 +132,13 @@ def test_the_measured_share_comes_from_the_caller():
 def test_negative_depths_are_counted_and_zero_is_missing_not_negative():
     depth = np.full((HEIGHT, WIDTH), 0.7, "<f4")
     depth[0, :3] = -0.01
+    depth[1, 0] = 0.0  # missing, not negative
     with pytest.raises(FrameError, match="^frame 3: depth has 3 negative values$"):
         decode_frame(hand_built(header_dict(depth_encoding="32FC1"), np.zeros((HEIGHT, WIDTH, 3), np.uint8), depth))
     depth[0, :3] = 0.0
     frame = decode_frame(hand_built(header_dict(depth_encoding="32FC1"), np.zeros((HEIGHT, WIDTH, 3), np.uint8), depth))
-    assert np.count_nonzero(frame.depth == 0) == 3
+    assert np.count_nonzero(frame.depth == 0) == 4
+    assert frame.depth.dtype == np.float32  # float metres in the daemon, whatever the wire had
 
 
 def test_millimetres_become_metres_and_channels_keep_their_order():
@@ -157,8 +164,40 @@ def test_encode_refuses_images_that_do_not_match_the_header():
     assert decode_header(encoded) == (header, 8 + header_length)
     with pytest.raises(ValueError, match="color must be 6x8x3 uint8"):
         encode_frame(header, color[:, :-1], depth)
-    with pytest.raises(ValueError, match="depth must be 6x8 uint16 for 16UC1"):
-        encode_frame(header, color, depth.astype(np.float32))
+    for wrong in (depth.astype(np.float32), depth.astype(np.int16), depth.astype(np.uint32), depth[:, :-1]):
+        with pytest.raises(ValueError, match="depth must be 6x8 uint16 for 16UC1"):
+            encode_frame(header, color, wrong)
+
+
+def test_encode_writes_little_endian_whatever_the_input_byte_order():
+    header = FrameHeader.model_validate(header_dict())
+    color = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    depth = np.arange(PIXELS, dtype="<u2").reshape(HEIGHT, WIDTH) + 500
+
+    big_endian = encode_frame(header, color, depth.astype(">u2"))
+
+    assert big_endian == encode_frame(header, color, depth)
+    assert np.allclose(decode_frame(big_endian).depth, depth * 0.001)
+
+
+@pytest.mark.parametrize(
+    "header, problem, frame_id",
+    [
+        ([1, 2], "malformed header: header: Input should be a valid dictionary or instance of FrameHeader", None),
+        (header_dict(frame_id="seven"), "malformed header: frame_id: Input should be a valid integer, "
+                                        "unable to parse string as an integer", None),
+        (header_dict(width=0, height=0), "malformed header: width: Input should be greater than 0; "
+                                         "height: Input should be greater than 0", 3),
+        (header_dict(protocol="grasp-daemon/rgbd/2"), "malformed header: protocol: Input should be 'grasp-daemon/rgbd/1'", 3),
+        (header_dict(depth_encoding="mono16"), "malformed header: depth_encoding: unknown encoding 'mono16' "
+                                               "(Input should be '16UC1' or '32FC1')", 3),
+    ],
+)
+def test_header_problems_are_described_in_full(header, problem, frame_id):
+    head = json.dumps(header).encode()
+    with pytest.raises(FrameError) as caught:
+        decode_frame(b"GDF1" + struct.pack("<I", len(head)) + head)
+    assert (caught.value.problem, caught.value.frame_id) == (problem, frame_id)
 
 
 def payload_of(frame) -> bytes:
