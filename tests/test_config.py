@@ -42,12 +42,12 @@ def test_default_config_selects_the_builtin_stages(registry):
         (lambda c: c.update(detector="pcaa"), "detector", "unknown detector plugin 'pcaa' (installed: "),
         (lambda c: c.update(max_posess=3), "max_posess", "unknown field"),
         (lambda c: c["gripper"].update(max_opening=-1), "gripper.max_opening", "greater than 0"),
-        (lambda c: c["grasp_filter"].update(max_approach_angle_deg=500), "grasp_filter.max_approach_angle_deg", ""),
+        (lambda c: c["grasp_filter"].update(max_approach_angle_deg=500), "grasp_filter.max_approach_angle_deg", "less than or equal to 180 (got 500)"),
         (lambda c: c["params"]["detector"]["pca"].update(marginn=0.1), "params.detector.pca.marginn", "unknown field"),
-        (lambda c: c["params"]["segmentation"]["tabletop"].update(th_points=-5), "params.segmentation.tabletop.th_points", ""),
+        (lambda c: c["params"]["segmentation"]["tabletop"].update(th_points=-5), "params.segmentation.tabletop.th_points", "greater than or equal to 1 (got -5)"),
         (lambda c: c["params"].update(detectors={}), "params", "unknown stage kind 'detectors'"),
         (lambda c: c["params"]["detector"].update(nosuch={}), "params.detector.nosuch", "no detector plugin named"),
-        (lambda c: c["zenoh"].update(mode="satellite"), "zenoh.mode", ""),
+        (lambda c: c["zenoh"].update(mode="satellite"), "zenoh.mode", "Input should be 'peer', 'client' or 'router' (got 'satellite')"),
     ],
 )
 def test_bad_config_names_file_field_and_problem(tmp_path, registry, edit, field, problem):

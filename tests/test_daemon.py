@@ -116,12 +116,14 @@ def test_burst_keeps_the_newest_frame_and_counts_the_dropped(start_daemon):
     frames = [payload_of(render([SMALL_BOX, TALL_BOX], frame_id=i)) for i in range(1, 31)]
     for payload in frames:
         running.send(payload)
-    last = running.grasps.next(where=lambda m: m["frame_id"] == 30)  # the newest is always processed
-    assert len(last["poses"]) == 2
-    seen = {m["frame_id"] for m in running.grasps.drain()}
+    answered = [running.grasps.next()]
+    while answered[-1]["frame_id"] != 30:  # the newest is always processed
+        answered.append(running.grasps.next())
+    assert len(answered[-1]["poses"]) == 2
+    seen = [m["frame_id"] for m in answered]
     status = running.status.next(where=lambda s: s["frames_received"] >= 31 and s["frames_processed"] + s["frames_dropped"] == s["frames_received"])
     assert status["frames_dropped"] > 0
-    assert len(seen) < 29
+    assert seen == sorted(set(seen)) and len(seen) == 30 - status["frames_dropped"]  # each answered once, in order
     assert status["latency"]["total"]["p50_ms"] > 0
 
 
