@@ -25,10 +25,39 @@ def pose(x: float, frame_id: int = 4) -> GraspPose:
                                width=0.04, score=1.0, detector="t", frame_id=frame_id, stamp_ns=0, segment_id=0)
 
 
+def rotation_of_ros_quaternion(q) -> np.ndarray:
+    """geometry_msgs/Quaternion (x, y, z, w; Hamilton, as tf2 reads it) as a rotation matrix, by the textbook formula."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def gripper_frame(grasp: GraspPose) -> np.ndarray:
+    """The gripper frame built by hand from the pose's axes: x = closing, y = approach x closing, z = approach."""
+    closing, approach = np.array(grasp.closing_axis), np.array(grasp.approach)
+    return np.column_stack([closing, np.cross(approach, closing), approach])
+
+
 def assert_same_pose(ros_pose, grasp: GraspPose) -> None:
-    position, orientation = ros_pose.position, ros_pose.orientation
+    position = ros_pose.position
     assert [position.x, position.y, position.z] == grasp.position
-    assert [orientation.x, orientation.y, orientation.z, orientation.w] == grasp.orientation
+    np.testing.assert_allclose(rotation_of_ros_quaternion(ros_pose.orientation), gripper_frame(grasp), atol=1e-9)
+
+
+def test_a_top_grasp_closing_along_x_is_half_a_turn_about_x_in_ros_order(jazzy):
+    down_closing_x = GraspPose.from_axes(np.array([0.5, 0.0, 0.7]), np.array([0, 0, -1.0]), np.array([1.0, 0, 0]),
+                                         width=0.04, score=1.0, detector="t", frame_id=0, stamp_ns=0, segment_id=0)
+    message = jazzy.deserialize_cdr(pose_stamped_cdr(0, "base_link", down_closing_x), "geometry_msgs/msg/PoseStamped")
+    q = message.pose.orientation
+    # x stays, y and z flip: 180 degrees about x, which is (x, y, z, w) = (1, 0, 0, 0) up to sign.
+    assert abs(q.x) == pytest.approx(1.0) and (q.y, q.z, q.w) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    # Closing along (0.6, 0.8, 0): half a turn about the bisector of x and the closing axis.
+    q = jazzy.deserialize_cdr(pose_stamped_cdr(0, "b", pose(0.5)), "geometry_msgs/msg/PoseStamped").pose.orientation
+    sign = np.sign(q.x)
+    assert (sign * q.x, sign * q.y, q.z, q.w) == pytest.approx((0.8 ** 0.5, 0.2 ** 0.5, 0.0, 0.0), abs=1e-9)
 
 
 @pytest.mark.parametrize("message_type, name", [(POSE_ARRAY, "geometry_msgs/msg/PoseArray"),
