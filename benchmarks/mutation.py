@@ -158,6 +158,8 @@ def mutmut_config(target: Target) -> str:
         [tool.mutmut]
         source_paths = ["grasp_daemon/"]
         only_mutate = [{json.dumps(target.source)}]
+        # mutmut runs the tests inside mutants/: what they read besides the code must be there too
+        also_copy = ["config/", "docs/"]
         pytest_add_cli_args_test_selection = {json.dumps(list(target.tests))}
         pytest_add_cli_args = {json.dumps(pytest_args)}
         # Zenoh and PyBullet sessions opened while mutmut collects its stats must not be forked.

@@ -171,6 +171,13 @@ def test_same_arguments_give_the_same_files_with_any_number_of_workers(generated
     reference = tree_hashes(generated)
     assert tree_hashes(again) == reference
     assert tree_hashes(parallel) == reference
+    # And what those files say for seed 5, simulated once and pinned here: the object of each scene,
+    # its lifted grasps out of 16, and the Cornell rectangles (positive, negative).
+    summary = [
+        (m["objects"][0]["name"], m["successes"], m["positive_rectangles"], m["negative_rectangles"])
+        for m in (grasps.metadata for grasps in load_grasp_labels(parallel))
+    ]
+    assert summary == [("random_urdfs/220", 7, 2, 6), ("random_urdfs/304", 12, 11, 1)]
 
 
 def test_output_directory_is_not_clobbered(generated, tmp_path):
