@@ -80,11 +80,26 @@ def test_scene_cloud_covers_the_whole_frame(scene):
     assert np.all(np.sum(cloud.normals * to_camera, axis=1) >= 0)
 
 
+def test_each_segment_is_its_box_pixels_and_nothing_else(scene):
+    """Against the renderer's ground truth: a box's pixels are those whose depth it changes."""
+    frame, _, segmentation = scene
+    height, width = frame.depth.shape
+    for segment in segmentation.segments:
+        box = box_of(segment, OBJECTS)
+        # Noise-free renders (the scene's frame has 1 mm depth noise).
+        without_it = render([other for other in OBJECTS if other is not box], width=width, height=height)
+        box_pixels = render(OBJECTS, width=width, height=height).depth != without_it.depth
+
+        assert not (segment.mask & ~box_pixels).any(), "a segment took pixels of the table or the other box"
+        # All but the rim where the box meets the table (points within zmin = 1 cm of it).
+        assert (segment.mask & box_pixels).sum() >= 0.93 * box_pixels.sum()
+
+
 def test_same_frame_same_segments():
     first = segment_scene(OBJECTS)[2]
     second = segment_scene(OBJECTS)[2]
 
-    assert [len(s.points) for s in first.segments] == [len(s.points) for s in second.segments]
+    assert [len(s.points) for s in first.segments] == [len(s.points) for s in second.segments] != []
     for a, b in zip(first.segments, second.segments):
         np.testing.assert_array_equal(a.points, b.points)
 
