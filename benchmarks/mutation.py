@@ -58,6 +58,14 @@ TARGETS = {
         "grasp_daemon/sim/gripper.py",
         ("tests/test_gripper.py",),
         functions=("grasp_daemon.sim.gripper.xǁ_GraspRunǁ_lift__mutmut_*", "grasp_daemon.sim.gripper.xǁ_GraspRunǁ_slipped__mutmut_*"),
+        # The rendered-tabletop and segments-world tests lift too, but take seconds each; the box tests
+        # are the ones about the rule.
+        deselect=tuple(f"tests/test_gripper.py::{name}" for name in (
+            "test_segments_world_lifts_a_box_from_its_hull",
+            "test_pca_grasp_on_a_random_urdf_is_executed_with_a_reason",
+            "test_executor_returns_results_for_a_described_frame_and_follows_the_scene",
+            "test_executor_builds_a_segments_world_without_a_description",
+        )),
         note="the lift and hold check only (_GraspRun._lift, _GraspRun._slipped)",
     ),
     "benchmark_rates": Target(
