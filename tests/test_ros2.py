@@ -96,6 +96,14 @@ def test_attachment_is_rmw_zenohs_33_bytes():
     attachment = rmw_attachment(7, 123, gid)
     assert len(attachment) == 33
     assert struct.unpack_from("<qqB", attachment) == (7, 123, 16) and attachment[17:] == gid
+    for wrong in (gid[:15], gid + b"\0"):
+        with pytest.raises(ValueError, match="^an rmw_zenoh GID has 16 bytes$"):
+            rmw_attachment(7, 123, wrong)
+
+
+def test_topic_key_is_domain_topic_type_and_hash():
+    assert topic_key(0, "/Xbox/grasps", POSE_STAMPED) == f"0/Xbox/grasps/{POSE_STAMPED[0]}/{POSE_STAMPED[1]}"
+    assert topic_key(232, "/g", POSE_ARRAY).startswith("232/g/geometry_msgs::msg::dds_::PoseArray_/RIHS01_")
 
 
 def test_daemon_publishes_ros2_pose_array_and_best_pose_on_rmw_zenoh_keys(start_daemon, jazzy):
