@@ -162,13 +162,13 @@ def test_a_hand_too_weak_to_rise_does_not_lift(box_description):
 
 
 def test_a_grip_too_weak_for_a_fast_lift_loses_the_box_on_the_way_up(box_description):
-    # 1 N of squeeze holds the 0.1 kg box at rest, but not when the hand jerks up at 1 m/s.
-    outcome = lifted_with(box_description, closing_force=1.0, lift_speed=1.0)
+    # 1.6 N of squeeze holds the 0.1 kg box at rest, but not when the hand jerks up at 2 m/s.
+    outcome = lifted_with(box_description, closing_force=1.6, lift_speed=2.0)
 
     assert (outcome.success, outcome.reason, outcome.object_name) == (False, "slipped_during_lift", "box")
-    assert outcome.detail == "lost contact during the lift, 2.3 cm up"
-    assert outcome.lift_height == pytest.approx(0.023, abs=0.001)
-    assert outcome.final_opening == pytest.approx(0.0256, abs=0.001)  # closing past where the box was
+    assert outcome.detail == "lost contact during the lift, 5.7 cm up"
+    assert outcome.lift_height == pytest.approx(0.057, abs=0.001)
+    assert outcome.final_opening == pytest.approx(0.0261, abs=0.001)  # closing past where the box was
     # Stopped when the loss was seen (contacts are checked every 25 ms), not after the lift and hold.
     assert outcome.sim_time_s == pytest.approx(0.125, abs=1e-9)
 
@@ -176,13 +176,13 @@ def test_a_grip_too_weak_for_a_fast_lift_loses_the_box_on_the_way_up(box_descrip
 def test_lift_and_hold_take_the_simulated_time_their_parameters_say(box_description):
     default = lifted_with(box_description)  # lift 0.15 m at 0.3 m/s, hold 1 s
     longer_lift = lifted_with(box_description, lift_height=0.30)
-    shorter_hold = lifted_with(box_description, hold_time=0.5)
+    shorter_hold = lifted_with(box_description, hold_time=0.51)  # 122.4 steps: the last check comes early
 
     assert all(o.reason == "lifted" for o in (default, longer_lift, shorter_hold))
     assert default.sim_time_s == pytest.approx(0.1 + 0.15 / 0.3 + 1.0, abs=1e-9)  # closing on this box takes 0.1 s
     assert longer_lift.lift_height == pytest.approx(0.30, abs=0.003)
     assert longer_lift.sim_time_s - default.sim_time_s == pytest.approx(0.15 / 0.3, abs=1e-9)
-    assert default.sim_time_s - shorter_hold.sim_time_s == pytest.approx(0.5, abs=1e-9)
+    assert default.sim_time_s - shorter_hold.sim_time_s == pytest.approx((240 - 123) / 240, abs=1e-9)
     assert default.final_opening == pytest.approx(BOX_SIZE[1], abs=0.003)  # still closed on the box
 
 
