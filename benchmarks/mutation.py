@@ -108,6 +108,15 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         'only adds "scene": null when a frame has no scene; the header model reads an absent and a null '
         "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
     ),
+    *(
+        Equivalent(
+            "gripper_success_rule", "xǁ_GraspRunǁ_lift", line,
+            "the hold loop has just returned unless the object is touched after the last step, so the "
+            "default of .get() is never used (with hold_time 0 it could be, and the mutant would then "
+            "raise instead of reporting a one-finger hold)",
+        )
+        for line in ("fingers = self._touching().get(name, None)", "fingers = self._touching().get(name, )")
+    ),
     Equivalent(
         "gripper_success_rule", "xǁ_GraspRunǁ_lift",
         "if self.lift_height > self.motion.success_height and len(fingers) == 2:",

@@ -173,6 +173,17 @@ def test_a_grip_too_weak_for_a_fast_lift_loses_the_box_on_the_way_up(box_descrip
     assert outcome.sim_time_s == pytest.approx(0.125, abs=1e-9)
 
 
+def test_a_box_dropped_after_a_jerk_up_is_lost_while_held(box_description):
+    # The 5 cm lift at 5 m/s takes 3 steps, less than one contact check: the loss shows in the hold.
+    outcome = lifted_with(box_description, closing_force=1.0, lift_height=0.05, lift_speed=5.0)
+
+    assert (outcome.success, outcome.reason, outcome.object_name) == (False, "slipped_during_lift", "box")
+    assert outcome.detail == "lost contact while held, 1.4 cm up"
+    assert outcome.lift_height == pytest.approx(0.014, abs=0.001)
+    assert outcome.final_opening == pytest.approx(0.0256, abs=0.001)
+    assert outcome.sim_time_s == pytest.approx(0.1125, abs=1e-9)  # the first check of the hold
+
+
 def test_lift_and_hold_take_the_simulated_time_their_parameters_say(box_description):
     default = lifted_with(box_description)  # lift 0.15 m at 0.3 m/s, hold 1 s
     longer_lift = lifted_with(box_description, lift_height=0.30)
