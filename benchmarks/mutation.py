@@ -108,6 +108,17 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         'only adds "scene": null when a frame has no scene; the header model reads an absent and a null '
         "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
     ),
+    Equivalent(
+        "ros2", "x_rmw_attachment",
+        'return struct.pack("<qqb", sequence, source_time_ns, len(gid)) + gid',
+        "the GID length is always 16 (checked just above): the same byte signed or unsigned",
+    ),
+    Equivalent(
+        "ros2", "x_rmw_attachment",
+        'return struct.pack("<QQB", sequence, source_time_ns, len(gid)) + gid',
+        "the sequence number counts up from 1 and the source time is ns since 1970: both non-negative, "
+        "where signed and unsigned 64-bit integers have the same bytes",
+    ),
     *(
         Equivalent(
             "gripper_success_rule", "xǁ_GraspRunǁ_lift", line,
