@@ -109,6 +109,26 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
     ),
     Equivalent(
+        "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
+        "the formats are this module's own (7d, iI, I): none holds an X, so stripping X too changes nothing",
+    ),
+    *(
+        Equivalent(
+            "ros2", function, line,
+            "a count, a length or nanoseconds: non-negative and below 2**31, where int32 and uint32 have the same bytes",
+        )
+        for function, line in (
+            ("xǁ_CdrWriterǁstring", 'self.pack("i", len(encoded))'),
+            ("xǁ_CdrWriterǁheader", 'self.pack("ii", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)'),
+            ("x_pose_array_cdr", 'writer.pack("i", len(poses))'),
+        )
+    ),
+    Equivalent(
+        "ros2", "xǁ_CdrWriterǁheader", 'self.pack("II", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)',
+        "builtin_interfaces/Time.sec as uint32 instead of int32: the same bytes for every stamp from 1970 "
+        "(stamps are >= 0) to 2038, when int32 runs out",
+    ),
+    Equivalent(
         "ros2", "x_rmw_attachment",
         'return struct.pack("<qqb", sequence, source_time_ns, len(gid)) + gid',
         "the GID length is always 16 (checked just above): the same byte signed or unsigned",
@@ -196,24 +216,16 @@ def mutmut_config(target: Target) -> str:
         """)
 
 
-def run_target(name: str, target: Target, jobs: int, keep: Path | None) -> Score:
+def run_target(name: str, target: Target, jobs: int, keep: Path | None, rescore: bool = False) -> Score:
     mutmut = mutmut_command()
     workdir = Path(tempfile.mkdtemp(prefix=f"mutation-{name}-")) if keep is None else keep / name
-    if keep is not None:
+    if keep is not None and not rescore:
         shutil.rmtree(workdir, ignore_errors=True)
         workdir.mkdir(parents=True)
     started = time.monotonic()
     try:
-        working_copy(workdir)
-        with open(workdir / "pyproject.toml", "a") as pyproject:
-            pyproject.write(mutmut_config(target))
-        log = workdir / "mutmut.log"
-        with open(log, "w") as out:
-            run = subprocess.run([str(mutmut), "run", "--max-children", str(jobs), *target.functions],
-                                 cwd=workdir, stdout=out, stderr=subprocess.STDOUT)
-        if run.returncode != 0:
-            tail = log.read_text(errors="replace")[-3000:]
-            raise RuntimeError(f"mutmut run for {name} failed (exit {run.returncode}); the end of {log}:\n{tail}")
+        if not rescore:
+            _mutate_and_test(name, target, jobs, mutmut, workdir)
         meta = json.loads((workdir / "mutants" / (target.source + ".meta")).read_text())
         score = Score(name)
         for mutant, exit_code in sorted(meta["exit_code_by_key"].items(), key=lambda item: _mutant_order(item[0])):
@@ -238,6 +250,19 @@ def run_target(name: str, target: Target, jobs: int, keep: Path | None) -> Score
     finally:
         if keep is None:
             shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _mutate_and_test(name: str, target: Target, jobs: int, mutmut: Path, workdir: Path) -> None:
+    working_copy(workdir)
+    with open(workdir / "pyproject.toml", "a") as pyproject:
+        pyproject.write(mutmut_config(target))
+    log = workdir / "mutmut.log"
+    with open(log, "w") as out:
+        run = subprocess.run([str(mutmut), "run", "--max-children", str(jobs), *target.functions],
+                             cwd=workdir, stdout=out, stderr=subprocess.STDOUT)
+    if run.returncode != 0:
+        tail = log.read_text(errors="replace")[-3000:]
+        raise RuntimeError(f"mutmut run for {name} failed (exit {run.returncode}); the end of {log}:\n{tail}")
 
 
 def _mutant_order(mutant: str) -> tuple[str, int]:
@@ -284,6 +309,8 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2: the CI machine's cores)")
     parser.add_argument("--target", type=float, default=0.90, help="lowest acceptable score (default 0.90)")
     parser.add_argument("--keep", type=Path, help="keep each module's working copy under this folder (to inspect)")
+    parser.add_argument("--rescore", action="store_true",
+                        help="with --keep: score the kept runs again (after editing EQUIVALENT) without running mutmut")
     parser.add_argument("--json", type=Path, help="also write the scores here")
     parser.add_argument("--list", action="store_true", help="show what each module mutates and runs, then stop")
     args = parser.parse_args()
@@ -291,6 +318,8 @@ def main() -> int:
     if unknown:
         parser.error(f"unknown module {', '.join(unknown)} (known: {', '.join(TARGETS)})")
     names = args.modules or list(TARGETS)
+    if args.rescore and args.keep is None:
+        parser.error("--rescore needs --keep FOLDER of an earlier run")
     if args.list:
         for name in names:
             target = TARGETS[name]
@@ -299,7 +328,7 @@ def main() -> int:
     scores = []
     for name in names:
         print(f"{name}: mutating {TARGETS[name].source} ...", file=sys.stderr, flush=True)
-        scores.append(run_target(name, TARGETS[name], args.jobs, args.keep))
+        scores.append(run_target(name, TARGETS[name], args.jobs, args.keep, args.rescore))
         print(f"{name}: {scores[-1].score:.1%} in {scores[-1].seconds:.0f} s", file=sys.stderr, flush=True)
     print(report(scores))
     if args.json:
