@@ -18,6 +18,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.segmentation_convexity",
     "grasp_daemon_plugins.segmentation_kmeans",
     "grasp_daemon_plugins.detector_pca",
+    "grasp_daemon_plugins.agile",
     "grasp_daemon_plugins.executor_publish",
     "grasp_daemon_plugins.executor_pybullet",
 )

@@ -1,0 +1,108 @@
+"""Detector ``agile``: AGILE (ten Pas and Platt, ISRR 2015; seed 003 §4.1) with a score.
+
+Samples on the objects, a Darboux frame at each, hands rotated about the curvature
+axis and slid across the closing direction, kept when neither finger nor the palm hits
+any point of the scene (or the table plane) on the way in and the closing region holds
+points; then the antipodal support, handles, a score, and one hand per handle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from grasp_daemon.types import DetectionInput, GraspPose
+from grasp_daemon.stages import Detector
+
+from .antipodal import antipodal_counts, is_antipodal
+from .darboux import local_frames
+from .hands import Hand, hands_at_sample
+from .handles import handle_members, one_per_handle
+from .params import AgileParams
+from .preprocess import prepare
+from .score import antipodal_support, hand_scores
+
+
+class AgileDetector(Detector):
+    name = "agile"
+
+    def __init__(self, params: AgileParams):
+        self.params = params
+
+    def hands(self, inputs: DetectionInput) -> list[Hand]:
+        """Every collision-free hand hypothesis of the frame."""
+        params = self.params
+        camera = inputs.frame.camera_to_base[:3, 3]
+        # Seeded by the frame id: the same frame gives the same grasps.
+        rng = np.random.default_rng(inputs.frame.header.frame_id)
+        cloud = prepare(
+            inputs.segmentation, params.voxel_size, params.search_radius, params.num_samples, rng, params.wall_spacing
+        )
+        if len(cloud.samples) == 0:
+            return []
+        tree = cKDTree(cloud.points)
+        frames = local_frames(cloud.samples, tree, cloud.normals, params.frame_radius, camera)
+        hands: list[Hand] = []
+        neighbourhoods = tree.query_ball_point(cloud.samples, params.search_radius)
+        for index, sample in enumerate(cloud.samples):
+            if not frames.valid[index]:
+                continue
+            near = np.asarray(neighbourhoods[index], dtype=np.int64)
+            hands += hands_at_sample(
+                sample,
+                (frames.normals[index], frames.axes[index], frames.binormals[index]),
+                cloud.points[near],
+                cloud.normals[near],
+                inputs.segmentation.table,
+                camera,
+                inputs.gripper.max_opening,
+                params,
+                int(cloud.sample_segments[index]),
+            )
+        return hands
+
+    def detect(self, inputs: DetectionInput) -> list[GraspPose]:
+        params = self.params
+        hands = self.hands(inputs)
+        if not hands:
+            return []
+        counts = np.array(
+            [antipodal_counts(h.closing_points, h.closing_normals, params.friction_deg, params.extremal) for h in hands]
+        )
+        approaches = np.array([h.approach for h in hands])
+        members = handle_members(
+            np.array([h.position for h in hands]),
+            np.array([h.axis for h in hands]),
+            approaches,
+            params.handle_distance,
+            params.handle_angle_deg,
+        )
+        handle_sizes = members.sum(axis=1)
+        support = antipodal_support(counts, params.min_antipodal_points)
+        scores = hand_scores(support, handle_sizes, params.handle_full, approaches)
+        header = inputs.frame.header
+        poses = []
+        for index in one_per_handle(scores, members, params.max_grasps):
+            hand = hands[index]
+            poses.append(
+                GraspPose.from_axes(
+                    hand.position,
+                    hand.approach,
+                    hand.closing,
+                    width=hand.width,
+                    score=float(scores[index]),
+                    detector=self.name,
+                    frame_id=header.frame_id,
+                    stamp_ns=header.stamp_ns,
+                    segment_id=hand.segment_id,
+                    extras={
+                        "antipodal_points": [int(c) for c in counts[index]],
+                        "antipodal": bool(is_antipodal(tuple(counts[index]), params.min_antipodal_points)),
+                        "antipodal_support": float(support[index]),
+                        "handle_size": int(handle_sizes[index]),
+                        "bite": hand.bite,
+                        "closing_points": len(hand.closing_points),
+                    },
+                )
+            )
+        return poses

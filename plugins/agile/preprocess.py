@@ -1,0 +1,94 @@
+"""Preprocessing: the collision cloud (voxelized, cropped) and the samples on the objects."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grasp_daemon.types import Segmentation
+
+from .hidden import hidden_walls
+
+TABLE_SAMPLE_CLEARANCE = 0.006  # m: samples this close to the table plane would be on the table
+
+
+@dataclass(frozen=True)
+class PreparedCloud:
+    """The scene the hands must not hit, and where they are tried."""
+
+    points: np.ndarray  # (N, 3) voxelized scene: table, objects, everything the camera saw nearby
+    normals: np.ndarray  # (N, 3) unit, facing the camera
+    samples: np.ndarray  # (S, 3) sample points on the objects
+    sample_normals: np.ndarray  # (S, 3)
+    sample_segments: np.ndarray  # (S,) segment id of each sample
+
+
+def voxelize(points: np.ndarray, normals: np.ndarray, voxel_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """One point per occupied voxel (the voxel's mean point and renormalised mean normal)."""
+    if len(points) == 0:
+        return points.reshape(0, 3), normals.reshape(0, 3)
+    keys = np.floor(points / voxel_size).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    sums = np.zeros((len(counts), 3))
+    normal_sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse, points)
+    np.add.at(normal_sums, inverse, normals)
+    lengths = np.linalg.norm(normal_sums, axis=1, keepdims=True)
+    return sums / counts[:, None], normal_sums / np.maximum(lengths, 1e-12)
+
+
+def prepare(
+    segmentation: Segmentation, voxel_size: float,
+    crop_margin: float,
+    num_samples: int,
+    rng: np.random.Generator,
+    wall_spacing: float,
+) -> PreparedCloud:
+    """Voxelize the scene cloud with the segments' points, crop it to the objects' surroundings
+    (``crop_margin`` around them: nothing farther can touch a hand on them), add the objects'
+    hidden walls (``hidden``) and sample
+    ``num_samples`` object points, shared out over the segments by their voxel counts."""
+    segments = [s for s in segmentation.segments if len(s.points)]
+    empty = np.zeros((0, 3))
+    if not segments:
+        return PreparedCloud(empty, empty, empty, empty, np.zeros(0, dtype=np.int64))
+    object_points = np.concatenate([s.points for s in segments])
+    low = object_points.min(axis=0) - crop_margin
+    high = object_points.max(axis=0) + crop_margin
+    scene = segmentation.scene
+    inside = np.all((scene.points >= low) & (scene.points <= high), axis=1)
+    all_points = np.concatenate([scene.points[inside], object_points])
+    all_normals = np.concatenate([scene.normals[inside], *[s.normals for s in segments]])
+    points, normals = voxelize(all_points, all_normals, voxel_size)
+    # The unseen backs, as walls of zero-normal points (after voxelizing: a wall point must not
+    # blur a seen normal, nor be merged away).
+    walls = np.concatenate([hidden_walls(s, segmentation.table, wall_spacing) for s in segments])
+    points = np.concatenate([points, walls])
+    normals = np.concatenate([normals, np.zeros_like(walls)])
+
+    table = segmentation.table
+    per_segment = []
+    for segment in segments:
+        seg_points, seg_normals = voxelize(segment.points, segment.normals, voxel_size)
+        if table is not None:
+            keep = table.height_of(seg_points) > TABLE_SAMPLE_CLEARANCE
+            seg_points, seg_normals = seg_points[keep], seg_normals[keep]
+        per_segment.append((segment.segment_id, seg_points, seg_normals))
+    total = sum(len(p) for _, p, _ in per_segment)
+    samples, sample_normals, sample_segments = [], [], []
+    for segment_id, seg_points, seg_normals in per_segment:
+        if total == 0 or len(seg_points) == 0:
+            continue
+        # Every object gets a few samples, however small it looks.
+        count = min(len(seg_points), max(3, int(round(num_samples * len(seg_points) / total))))
+        chosen = rng.choice(len(seg_points), size=count, replace=False)
+        samples.append(seg_points[chosen])
+        sample_normals.append(seg_normals[chosen])
+        sample_segments.append(np.full(count, segment_id, dtype=np.int64))
+    if not samples:
+        return PreparedCloud(points, normals, empty, empty, np.zeros(0, dtype=np.int64))
+    return PreparedCloud(
+        points, normals, np.concatenate(samples), np.concatenate(sample_normals), np.concatenate(sample_segments)
+    )
