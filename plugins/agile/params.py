@@ -31,7 +31,7 @@ class AgileParams(StageParams):
     num_slots: int = Field(default=10, ge=1, le=100, description="finger placements across the closing direction")
     min_closing_points: int = Field(default=10, ge=1, description="points the closing region must hold")
     max_approach_up_deg: float = Field(
-        default=100.0, ge=0, le=180, description="approaches more than this from straight down are not tried (from below)"
+        default=90.0, ge=0, le=180, description="approaches more than this from straight down are not tried (from below)"
     )
     width_margin: float = Field(default=0.01, ge=0, description="added to the width measured in the closing region, m")
     # The antipodal test and the score.

@@ -1,0 +1,65 @@
+# grasp-daemon config for the `agile` detector: config/default.yaml with `detector: agile`,
+# its parameters, and a grasp filter that lets side grasps through (agile grasps standing
+# objects from the side).  `grasp-daemon check-config config/agile.yaml` checks it.
+
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
+  connect: []
+  multicast_scouting: false
+
+keys:
+  frames: camera/rgbd
+  grasps: grasp_daemon/grasps
+  executions: grasp_daemon/executions
+  status: grasp_daemon/status
+  errors: grasp_daemon/errors
+  alive: grasp_daemon/alive
+
+background: mog2
+segmentation: tabletop
+detector: agile
+executor: publish
+
+# Parameters per stage kind and plugin; only the selected plugin's are used,
+# every listed one is checked.
+params:
+  background:
+    mog2:
+      dilate_px: 7
+  segmentation:
+    tabletop:
+      zmin: 0.01
+      zmax: 0.5
+      th_points: 50
+  detector:
+    pca:
+      margin: 0.01
+    agile:
+      num_samples: 40      # points sampled on the objects
+      num_rotations: 8     # hand orientations about each sample's curvature axis
+      friction_deg: 20     # friction cone of the antipodal test
+
+gripper:                 # detectors and the grasp filter respect these
+  max_opening: 0.08    # m
+  finger_depth: 0.04   # m
+
+# Always applied after the detector: nothing outside this box, wider than
+# gripper.max_opening or tilted more than this from straight down is published.
+# 95°: horizontal side grasps pass, approaches from below do not.
+grasp_filter:
+  workspace_min: [0.2, -0.5, 0.55]
+  workspace_max: [1.0, 0.5, 1.2]
+  max_approach_angle_deg: 95
+
+# Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
+ros2:
+  enabled: false
+  domain_id: 0
+  poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
+  best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
+  frame_id: base_link
+
+max_poses: 10
+status_period_s: 1.0
+min_valid_depth: 0.05
