@@ -82,7 +82,7 @@ def hands_at_sample(
     limit = half - 0.005
     slots = np.linspace(-limit, limit, params.num_slots) if params.num_slots > 1 else np.zeros(1)
     slots = np.broadcast_to(slots, (len(approaches), len(slots)))
-    slack = params.voxel_size / 2
+    slack = params.clearance
     finger_slab = np.abs(y) <= params.hand_height / 2 + slack
     palm_slab = np.abs(y) <= params.palm_height / 2 + slack
     left = _column_min_z(x, z, finger_slab, slots - half - finger - slack, slots - half + slack)
@@ -123,10 +123,11 @@ def _hand(sample, approach, closing, axis, x, z, finger_slab, palm_slab, slot, d
     # hand keeps the placement it was found at, fully open.
     half = width / 2
     finger = params.finger_width
-    slack = params.voxel_size / 2
+    slack = params.clearance
     behind_tip = z <= d - slack
     hit = finger_slab & behind_tip & (
-        ((x >= centre - half - finger) & (x <= centre - half)) | ((x >= centre + half) & (x <= centre + half + finger))
+        ((x >= centre - half - finger - slack) & (x <= centre - half + slack))
+        | ((x >= centre + half - slack) & (x <= centre + half + finger + slack))
     )
     if hit.any():
         centre, width = slot, opening

@@ -18,6 +18,9 @@ class AgileParams(StageParams):
     max_bite: float = Field(default=0.035, gt=0, le=0.2, description="deepest bite past the sample, m")
     palm_length: float = Field(default=0.21, gt=0, le=0.5, description="palm size along the closing axis, m (Panda ~0.204)")
     palm_height: float = Field(default=0.065, gt=0, le=0.3, description="palm size across the closing axis, m (Panda ~0.063)")
+    clearance: float = Field(
+        default=0.003, ge=0, le=0.02, description="a finger or the palm keeps this far from every point, m"
+    )
     table_clearance: float = Field(default=0.004, ge=0, description="fingertips stay this far above the table plane, m")
     # The search.
     voxel_size: float = Field(default=0.003, gt=0, le=0.05, description="scene cloud voxel, m")
@@ -33,7 +36,7 @@ class AgileParams(StageParams):
     max_approach_up_deg: float = Field(
         default=90.0, ge=0, le=180, description="approaches more than this from straight down are not tried (from below)"
     )
-    width_margin: float = Field(default=0.01, ge=0, description="added to the width measured in the closing region, m")
+    width_margin: float = Field(default=0.02, ge=0, description="added to the width measured in the closing region, m")
     # The antipodal test and the score.
     friction_deg: float = Field(default=20.0, gt=0, lt=90, description="half-angle of the friction cone")
     extremal: float = Field(default=0.006, gt=0, description="contact points lie this close to the region's ends, m")
