@@ -45,10 +45,29 @@ def rotations(normal: np.ndarray, axis: np.ndarray, binormal: np.ndarray, count:
     return approaches, closings
 
 
-def _column_min_z(x, z, in_slab, low, high) -> np.ndarray:
-    """(T, S) smallest z of slab points with low <= x <= high (low, high: (T, S)); inf when none."""
-    inside = in_slab[:, None, :] & (x[:, None, :] >= low[..., None]) & (x[:, None, :] <= high[..., None])
-    return np.where(inside, z[:, None, :], np.inf).min(axis=2)
+COLUMN_BIN = 0.002  # m: points are binned along the closing axis; a column takes every bin it touches
+
+
+class ColumnMinima:
+    """Smallest z (depth along the approach) of the points in each bin along x, per rotation;
+    the smallest over a column [low, high] is then a min over a few bins (conservative by up
+    to one bin), instead of a mask over every point for every slot."""
+
+    def __init__(self, x: np.ndarray, z: np.ndarray, in_slab: np.ndarray, reach: float):
+        self.reach = reach
+        bins = int(np.ceil(2 * reach / COLUMN_BIN)) + 1
+        index = np.floor((x + reach) / COLUMN_BIN).astype(np.int64)
+        keep = in_slab & (index >= 0) & (index < bins)
+        rows = np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)
+        self.minima = np.full((x.shape[0], bins), np.inf)
+        np.minimum.at(self.minima, (rows[keep], index[keep]), z[keep])
+
+    def column(self, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+        """(T, S) for column bounds ``low``, ``high`` of shape (S,)."""
+        last = self.minima.shape[1] - 1
+        first_bins = np.clip(np.floor((low + self.reach) / COLUMN_BIN).astype(np.int64), 0, last)
+        last_bins = np.clip(np.floor((high + self.reach) / COLUMN_BIN).astype(np.int64), 0, last)
+        return np.column_stack([self.minima[:, a : b + 1].min(axis=1) for a, b in zip(first_bins, last_bins)])
 
 
 def hands_at_sample(
@@ -85,31 +104,34 @@ def hands_at_sample(
     slack = params.clearance
     finger_slab = np.abs(y) <= params.hand_height / 2 + slack
     palm_slab = np.abs(y) <= params.palm_height / 2 + slack
-    left = _column_min_z(x, z, finger_slab, slots - half - finger - slack, slots - half + slack)
-    right = _column_min_z(x, z, finger_slab, slots + half - slack, slots + half + finger + slack)
-    palm = _column_min_z(x, z, palm_slab, slots - params.palm_length / 2, slots + params.palm_length / 2)
+    reach = limit + params.palm_length / 2 + COLUMN_BIN
+    fingers = ColumnMinima(x, z, finger_slab, reach)
+    left = fingers.column(slots[0] - half - finger - slack, slots[0] - half + slack)
+    right = fingers.column(slots[0] + half - slack, slots[0] + half + finger + slack)
+    palm = ColumnMinima(x, z, palm_slab, reach).column(slots[0] - params.palm_length / 2, slots[0] + params.palm_length / 2)
     deepest = np.minimum(np.minimum(left, right), palm + params.hand_depth) - slack  # (T, S)
 
     depths = np.arange(params.init_bite, params.max_bite + 1e-9, params.bite_step)  # (D,)
     feasible = depths[None, None, :] <= deepest[..., None]  # (T, S, D)
     if table is not None:
         feasible &= _clear_of_table(sample, approaches, closings, axis, slots, depths, table, opening, params)
+    any_depth = feasible.any(axis=2)  # (T, S)
+    # The deepest free bite of each placement (feasible depths need not be contiguous).
+    bite = depths[feasible.shape[2] - 1 - np.argmax(feasible[..., ::-1], axis=2)]  # (T, S)
     hands = []
-    for t in range(len(approaches)):
-        valid_slots = []
-        for s in range(slots.shape[1]):
-            chosen = np.nonzero(feasible[t, s])[0]
-            if len(chosen) == 0:
-                continue
-            d = depths[chosen[-1]]
-            region = finger_slab[t] & (np.abs(x[t] - slots[t, s]) < half) & (z[t] <= d) & (z[t] >= d - params.hand_depth)
-            if region.sum() >= params.min_closing_points:
-                valid_slots.append((s, d, region))
-        if not valid_slots:
+    for t in np.nonzero(any_depth.any(axis=1))[0]:
+        regions = (
+            finger_slab[t][None]
+            & (np.abs(x[t][None] - slots[t][:, None]) < half)
+            & (z[t][None] <= bite[t][:, None])
+            & (z[t][None] >= bite[t][:, None] - params.hand_depth)
+        )  # (S, K)
+        valid = np.nonzero(any_depth[t] & (regions.sum(axis=1) >= params.min_closing_points))[0]
+        if len(valid) == 0:
             continue
-        s, d, region = valid_slots[len(valid_slots) // 2]  # the middle placement, as AGILE
+        s = valid[len(valid) // 2]  # the middle placement, as AGILE
         hands.append(_hand(sample, approaches[t], closings[t], axis, x[t], z[t], finger_slab[t], palm_slab[t],
-                           slots[t, s], d, region, relative, normals, opening, params, segment_id))
+                           slots[t, s], bite[t, s], regions[s], relative, normals, opening, params, segment_id))
     return hands
 
 

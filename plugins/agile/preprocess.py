@@ -28,9 +28,11 @@ def voxelize(points: np.ndarray, normals: np.ndarray, voxel_size: float) -> tupl
     """One point per occupied voxel (the voxel's mean point and renormalised mean normal)."""
     if len(points) == 0:
         return points.reshape(0, 3), normals.reshape(0, 3)
-    keys = np.floor(points / voxel_size).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
+    cells = np.floor(points / voxel_size).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]  # one integer per voxel: 1-D unique is fast
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))
     normal_sums = np.zeros((len(counts), 3))
     np.add.at(sums, inverse, points)
