@@ -1,0 +1,81 @@
+"""CPU time of the ``agile`` detector stage per frame, on one core, and where it goes.
+
+Scenes of random_urdfs 000-399 are rendered and segmented first (mog2 + tabletop, not
+timed); then the detector runs on each frame, timed with ``time.process_time`` (CPU
+time: robust to the other jobs of a shared machine).  The process is pinned to one core.
+
+    .venv/bin/python benchmarks/agile_latency.py --scenes 20 --profile
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import time
+
+import numpy as np
+
+from grasp_daemon.plugins import make_plugin_manager, registered_stages
+from grasp_daemon.protocol import decode_frame
+from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.types import DetectionInput, GripperLimits
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--objects-per-scene", type=int, default=3)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--num-samples", type=int, help="override the detector's num_samples")
+    parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+    stages = registered_stages(make_plugin_manager())
+    background_spec = stages[("background", "mog2")].spec
+    segmenter_spec = stages[("segmentation", "tabletop")].spec
+    detector_spec = stages[("detector", "agile")].spec
+    segmenter = segmenter_spec.factory(segmenter_spec.params())
+    overrides = {} if args.num_samples is None else {"num_samples": args.num_samples}
+    detector_params = detector_spec.params(**overrides)
+    detector = detector_spec.factory(detector_params)
+    camera = CameraSpec(width=args.width, height=args.height)
+    inputs = []
+    for seed in range(args.scenes):
+        with TabletopScene(SceneSpec.from_object_spec("random:0-399", args.objects_per_scene, seed, camera=camera)) as scene:
+            background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
+            frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, None))
+        model = background_spec.factory(background_spec.params())
+        model.apply(background)
+        foreground = model.apply(frame)
+        segmentation = segmenter.segment(frame, foreground)
+        inputs.append(DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GripperLimits()))
+
+    profiler = cProfile.Profile(time.process_time)
+    detector_ms, poses = [], []
+    for detection_input in inputs:
+        started = time.process_time()
+        if args.profile:
+            profiler.enable()
+        found = detector.detect(detection_input)
+        if args.profile:
+            profiler.disable()
+        detector_ms.append((time.process_time() - started) * 1e3)
+        poses.append(len(found))
+    print(f"agile (num_samples {detector_params.num_samples}): {args.scenes} scenes x {args.objects_per_scene} objects, "
+          f"{args.width}x{args.height}, one core, detector CPU ms p50 {np.percentile(detector_ms, 50):.1f}, "
+          f"p95 {np.percentile(detector_ms, 95):.1f}; {np.mean(poses):.1f} poses per frame")
+    if args.profile:
+        report = io.StringIO()
+        pstats.Stats(profiler, stream=report).sort_stats("tottime").print_stats(15)
+        print(report.getvalue())
+
+
+if __name__ == "__main__":
+    main()
