@@ -73,7 +73,7 @@ def main() -> None:
           f"p95 {np.percentile(detector_ms, 95):.1f}; {np.mean(poses):.1f} poses per frame")
     if args.profile:
         report = io.StringIO()
-        pstats.Stats(profiler, stream=report).sort_stats("tottime").print_stats(15)
+        pstats.Stats(profiler, stream=report).sort_stats("cumulative").print_stats(r"agile|cKDTree|unique", 18)
         print(report.getvalue())
 
 
