@@ -29,3 +29,10 @@ def grasp_daemon_register_stages() -> list[StageSpec]:
             summary="AGILE: collision-free antipodal hands at Darboux frames, from any side, scored and one per handle",
         )
     ]
+
+
+@hookimpl
+def grasp_daemon_register_commands(cli) -> None:
+    from .train import register
+
+    register(cli)

@@ -15,7 +15,9 @@ from grasp_daemon.types import DetectionInput, GraspPose
 from grasp_daemon.stages import Detector
 
 from .antipodal import antipodal_counts, is_antipodal
+from .classifier import load_classifier
 from .darboux import local_frames
+from .features import hand_features
 from .hands import Hand, hands_at_sample
 from .handles import handle_members, one_per_handle
 from .params import AgileParams
@@ -28,6 +30,7 @@ class AgileDetector(Detector):
 
     def __init__(self, params: AgileParams):
         self.params = params
+        self.classifier = None if params.model is None else load_classifier(params.model)
 
     def hands(self, inputs: DetectionInput) -> list[Hand]:
         """Every collision-free hand hypothesis of the frame."""
@@ -61,6 +64,27 @@ class AgileDetector(Detector):
             )
         return hands
 
+    def features(self, hands: list[Hand], counts: np.ndarray, handle_sizes: np.ndarray, opening: float) -> np.ndarray:
+        return np.array([
+            hand_features(hand, tuple(counts[i]), int(handle_sizes[i]), opening, self.params.hand_depth)
+            for i, hand in enumerate(hands)
+        ])
+
+    def scored_hands(self, inputs: DetectionInput):
+        """Every hand with its antipodal counts and handle sizes (for training)."""
+        params = self.params
+        hands = self.hands(inputs)
+        if not hands:
+            return [], np.zeros((0, 2), dtype=int), np.zeros(0, dtype=int)
+        counts = np.array(
+            [antipodal_counts(h.closing_points, h.closing_normals, params.friction_deg, params.extremal) for h in hands]
+        )
+        members = handle_members(
+            np.array([h.position for h in hands]), np.array([h.axis for h in hands]),
+            np.array([h.approach for h in hands]), params.handle_distance, params.handle_angle_deg,
+        )
+        return hands, counts, members.sum(axis=1)
+
     def detect(self, inputs: DetectionInput) -> list[GraspPose]:
         params = self.params
         hands = self.hands(inputs)
@@ -80,6 +104,9 @@ class AgileDetector(Detector):
         handle_sizes = members.sum(axis=1)
         support = antipodal_support(counts, params.min_antipodal_points)
         scores = hand_scores(support, handle_sizes, params.handle_full, approaches)
+        if self.classifier is not None:
+            features = self.features(hands, counts, handle_sizes, inputs.gripper.max_opening)
+            scores = scores * self.classifier.predict_proba(features)
         header = inputs.frame.header
         poses = []
         for index in one_per_handle(scores, members, params.max_grasps):

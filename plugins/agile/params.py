@@ -45,3 +45,8 @@ class AgileParams(StageParams):
     handle_angle_deg: float = Field(default=20.0, gt=0, le=90, description="and within this angle of its axes")
     handle_full: int = Field(default=5, ge=1, description="a handle with this many hands gets the full handle factor")
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
+    model: str | None = Field(
+        default=None,
+        description="grasp classifier (.npz with its .json beside it; 'default' = the shipped one); "
+        "its probability multiplies the score. None: geometric score only",
+    )
