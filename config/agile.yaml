@@ -39,6 +39,7 @@ params:
       num_samples: 40      # points sampled on the objects
       num_rotations: 8     # hand orientations about each sample's curvature axis
       friction_deg: 20     # friction cone of the antipodal test
+      model: default       # the shipped grasp classifier (plugins/agile/models/agile.npz); null: geometric score only
 
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m

@@ -88,7 +88,8 @@ def register(cli) -> None:
     @click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="tuning objects only")
     @click.option("--scenes", type=click.IntRange(min=1), default=60, show_default=True)
     @click.option("--hands-per-scene", type=click.IntRange(min=1), default=12, show_default=True)
-    @click.option("--seed", type=int, default=0, show_default=True)
+    @click.option("--seed", type=int, default=1, show_default=True,
+                  help="scene seeds of scene_seeds(SEED): 1, so they differ from the benchmark's default 0")
     @click.option("--C", "C", type=click.FloatRange(min=0, min_open=True), default=0.001, show_default=True,
                   help="inverse regularisation strength")
     def train_agile(out, data, object_spec, scenes, hands_per_scene, seed, C) -> None:
