@@ -9,6 +9,9 @@
   (often on noise or an edge) keeps half.
 - ``tilt``: angle between the approach and straight down; a side grasp keeps 0.7, since
   the arm reaches it less easily, but is not ruled out (standing objects need it).
+
+With a classifier (``model`` parameter) the detector multiplies this by its probability
+that the hand lifts the object.
 """
 
 from __future__ import annotations
