@@ -15,7 +15,7 @@ from pydantic import Field
 
 from grasp_daemon.stages import Detector, StageParams
 from grasp_daemon.types import DetectionInput, GraspPose
-from grasp_daemon_plugins.haf.grid import tilted_approaches
+from grasp_daemon_plugins.haf.grid import grid_cloud, tilted_approaches
 from grasp_daemon_plugins.haf.model import DEFAULT_MODEL, HafModel, load_model
 from grasp_daemon_plugins.haf.search import MAX_SCORE, NEGATIVE_OFFSET, SearchParams, SegmentSearch
 
@@ -52,8 +52,9 @@ class HafDetector(Detector):
 
     def detect(self, inputs: DetectionInput) -> list[GraspPose]:
         segmentation = inputs.segmentation
+        surroundings = grid_cloud(segmentation, self.params.cell)
         searches = [
-            SegmentSearch(segment, segmentation.scene.points, segmentation.table, self.approaches, self.search_params)
+            SegmentSearch(segment, surroundings, segmentation.table, self.approaches, self.search_params)
             for segment in inputs.segments if len(segment.points) >= MIN_SEGMENT_POINTS
         ]
         found = [search.candidates(inputs.gripper) for search in searches]

@@ -26,9 +26,10 @@ from functools import cached_property, lru_cache
 import cv2
 import numpy as np
 
-from grasp_daemon.types import TablePlane
+from grasp_daemon.types import Segmentation, TablePlane
 
 SUBCELLS = 2  # fine cells per coarse cell along each axis
+POINTS_PER_FINE_CELL = 2  # along each axis: neighbouring grid points at most half a fine cell apart
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,34 @@ def tilted_approaches(tilt_deg: float, azimuths: int) -> list[np.ndarray]:
         azimuth = 2 * math.pi * k / azimuths
         approaches.append(np.array([math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth), -math.cos(tilt)]))
     return approaches
+
+
+def grid_cloud(segmentation: Segmentation, cell: float) -> np.ndarray:
+    """(N, 3) base-frame points the height grids are binned from.
+
+    The scene cloud is for collision checks and keeps one pixel per ~5 mm block: about one
+    point per fine cell, so many fine cells of the table around an object would catch none and
+    read as unknown (hidden).  The organized cloud, when the segmenter made one, is sampled
+    instead with a pixel stride that leaves about ``POINTS_PER_FINE_CELL`` points per fine
+    cell along each axis at the median depth, so a cell is unknown only where the camera did
+    not see.
+    """
+    organized = segmentation.organized
+    if organized is None or not organized.valid.any():
+        return segmentation.scene.points
+    stride = _pixel_stride(organized.points, organized.valid, cell / SUBCELLS / POINTS_PER_FINE_CELL)
+    valid = organized.valid[::stride, ::stride]
+    return organized.points[::stride, ::stride][valid].astype(np.float64)
+
+
+def _pixel_stride(points: np.ndarray, valid: np.ndarray, spacing: float) -> int:
+    """Largest pixel stride that keeps neighbouring points at most ``spacing`` apart (median)."""
+    rows = slice(None, None, 8)
+    both = valid[rows, 1:] & valid[rows, :-1]
+    steps = np.linalg.norm(points[rows, 1:] - points[rows, :-1], axis=-1)[both]
+    if len(steps) == 0:
+        return 1
+    return max(1, int(spacing / float(np.median(steps))))
 
 
 @dataclass(frozen=True, eq=False)
