@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 import scipy.ndimage
-from synthetic import TABLE_HEIGHT, Box, segment_scene
+from synthetic import CAMERA_POSITION, TABLE_HEIGHT, Box, segment_scene
 
 from grasp_daemon.types import TablePlane
-from grasp_daemon_plugins.haf.grid import ApproachFrame, base_grid, fill_unknown, roll_grid
+from grasp_daemon_plugins.haf.grid import ApproachFrame, base_grid, fill_unknown, grid_cloud, roll_grid
 from grasp_daemon_plugins.haf.search import SearchParams, SegmentSearch
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -21,7 +21,7 @@ BOX = Box(center_xy=(0.62, 0.10), size=(0.07, 0.05, 0.09))  # the camera is at x
 def vertical_grid():
     _, _, segmentation = segment_scene([BOX], width=640, height=480)
     (segment,) = segmentation.segments
-    search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, [DOWN], SearchParams())
+    search = SegmentSearch(segment, grid_cloud(segmentation, SearchParams.cell), segmentation.table, [DOWN], SearchParams())
     grid = search.grids[0][0]  # roll 0: rows along base y, columns along base x
     size = grid.heights.shape[0]
     rows, columns = np.mgrid[0:size, 0:size]
@@ -61,6 +61,26 @@ def test_cells_in_the_boxs_shadow_are_unknown_and_filled_as_the_table_they_conti
     filled = search.filled[0][0]
     np.testing.assert_allclose(filled[behind], 0.0, atol=0.004)  # the lower surface continued, not the box
     assert not np.isnan(filled).any()
+
+
+def test_every_roll_knows_every_table_cell_the_camera_sees_around_the_box():
+    # 320 x 240: the scene cloud's ~6 mm stride there leaves up to 13 seen cells of a roll unknown.
+    _, _, segmentation = segment_scene([BOX])
+    (segment,) = segmentation.segments
+    search = SegmentSearch(segment, grid_cloud(segmentation, SearchParams.cell), segmentation.table, [DOWN], SearchParams())
+    camera = np.array(CAMERA_POSITION)
+    for grid in search.grids[0]:
+        size = grid.heights.shape[0]
+        rows, columns = np.mgrid[0:size, 0:size]
+        across = grid.cell_centres(rows.ravel(), columns.ravel())
+        on_table = search.frames[0].to_base(np.column_stack([across, np.zeros(len(across))]))
+        near = np.linalg.norm(on_table[:, :2] - BOX.center[:2], axis=1) < 0.15
+        seen = np.ones(len(on_table), dtype=bool)  # all four corners of the cell visible past the box
+        for corner in ((-1, -1), (-1, 1), (1, -1), (1, 1)):
+            corner_points = on_table + 0.007 * np.array([*corner, 0.0])
+            seen &= np.isinf(BOX.ray_hits(camera, corner_points - camera))
+        assert (near & seen).sum() >= 500
+        assert np.isfinite(grid.heights.ravel()[near & seen]).all(), f"roll {math.degrees(grid.roll):.0f} deg"
 
 
 def test_a_dropout_inside_a_top_face_is_filled_as_the_top_not_as_a_hole():
