@@ -100,13 +100,13 @@ def grid_cloud(segmentation: Segmentation, cell: float) -> np.ndarray:
 
 
 def _pixel_stride(points: np.ndarray, valid: np.ndarray, spacing: float) -> int:
-    """Largest pixel stride that keeps neighbouring points at most ``spacing`` apart (median)."""
+    """Pixel stride that puts neighbouring points about ``spacing`` apart (median over the frame)."""
     rows = slice(None, None, 8)
     both = valid[rows, 1:] & valid[rows, :-1]
     steps = np.linalg.norm(points[rows, 1:] - points[rows, :-1], axis=-1)[both]
     if len(steps) == 0:
         return 1
-    return max(1, int(spacing / float(np.median(steps))))
+    return max(1, round(spacing / float(np.median(steps))))
 
 
 @dataclass(frozen=True, eq=False)
