@@ -185,23 +185,7 @@ class SegmentSearch:
         across = grid.cell_centres(candidates.row[index: index + 1], candidates.column[index: index + 1])[0]
         position = frame.to_base(np.array([across[0], across[1], candidates.grasp_height[index]]))
         closing = frame.axes[:, :2] @ grid.closing
-        width = min(float(candidates.width[index]), self._opening_from_points(a, grid, across, float(candidates.grasp_height[index])))
-        return GraspGeometry(position, frame.approach, closing, width)
-
-    def _opening_from_points(self, a: int, grid: RollGrid, centre: np.ndarray, grasp_height: float) -> float:
-        """The opening the segment's own points ask for at a grasp: twice the farthest point along
-        the closing axis among those between the finger pads and above the fingertips, plus the margin.
-
-        The grid's opening runs to the first free cell, so it rounds the object out to whole cells
-        (up to a cell too wide on each side); the points are exact.  Inf when no point is there.
-        """
-        coordinates = self.frames[a].to_frame(self.segment.points)
-        offset = coordinates[:, :2] - centre
-        along, side = offset @ grid.closing, offset @ grid.side
-        between = (np.abs(side) <= 1.5 * grid.cell) & (coordinates[:, 2] > grasp_height)
-        if not between.any():
-            return math.inf
-        return 2 * float(np.abs(along[between]).max()) + self.params.width_margin
+        return GraspGeometry(position, frame.approach, closing, float(candidates.width[index]))
 
 
 def _table_point_along(point: np.ndarray, approach: np.ndarray, table: TablePlane | None) -> np.ndarray:
