@@ -279,8 +279,8 @@ def test_daemon_from_the_wheel_answers_the_minimal_publisher_with_poses_from_eve
         assert answers[1]["detector"] == detector
         assert answers[1]["poses"], f"detector {detector} found no grasp on a 5 cm box"
         pose = answers[1]["poses"][0]
-        # the box's top centre: under the camera's optical axis (x 0.5, y 0), top at 1.3 - 0.65 m
-        assert pose["position"][:2] == pytest.approx([0.5, 0.0], abs=0.02), detector
+        # on the box's top: under the camera's optical axis (x 0.5, y 0), ~5 cm across, top at 1.3 - 0.65 m
+        assert pose["position"][:2] == pytest.approx([0.5, 0.0], abs=0.025), detector
         assert pose["width"] <= 0.08, detector  # never wider than the opening (blind opens fully by design)
         if detector == "pca":
             assert pose["position"][2] == pytest.approx(0.63, abs=0.02)

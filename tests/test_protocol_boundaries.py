@@ -63,7 +63,7 @@ def test_exact_length_is_accepted_and_one_byte_either_way_is_refused(depth_encod
 def test_the_prefix_needs_all_eight_bytes():
     with pytest.raises(FrameError, match="^frame \\(id unreadable\\): truncated payload: 7 bytes, less than the 8-byte prefix$"):
         decode_frame(b"GDF1\0\0\0")
-    with pytest.raises(FrameError, match="malformed header: not UTF-8 JSON"):
+    with pytest.raises(FrameError, match=r"^frame \(id unreadable\): malformed header: header: not valid JSON \(EOF while parsing a value at line 1 column 0\)$"):
         decode_frame(b"GDF1" + struct.pack("<I", 0))  # a complete prefix, an empty header
 
 
@@ -183,9 +183,9 @@ def test_encode_writes_little_endian_whatever_the_input_byte_order():
 @pytest.mark.parametrize(
     "header, problem, frame_id",
     [
-        ([1, 2], "malformed header: header: Input should be a valid dictionary or instance of FrameHeader", None),
-        (header_dict(frame_id="seven"), "malformed header: frame_id: Input should be a valid integer, "
-                                        "unable to parse string as an integer", None),
+        ([1, 2], "malformed header: header: Input should be an object (got list; types are not coerced)", None),
+        (header_dict(frame_id="seven"), "malformed header: frame_id: Input should be a valid integer "
+                                        '(got "seven"; types are not coerced)', None),
         (header_dict(width=0, height=0), "malformed header: width: Input should be greater than 0; "
                                          "height: Input should be greater than 0", 3),
         (header_dict(protocol="grasp-daemon/rgbd/2"), "malformed header: protocol: Input should be 'grasp-daemon/rgbd/1'", 3),
