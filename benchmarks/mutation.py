@@ -44,6 +44,11 @@ class Target:
 
 
 TARGETS = {
+    "safety": Target(
+        "grasp_daemon/safety.py",
+        ("tests/test_safety_gate.py", "tests/test_filter_boundaries.py"),
+        note="the gate every published or executed pose passes (issue 10)",
+    ),
     "grasp_filter": Target(
         "grasp_daemon/grasp_filter.py",
         ("tests/test_grasp_filter.py", "tests/test_filter_boundaries.py"),
@@ -71,8 +76,10 @@ TARGETS = {
     "benchmark_rates": Target(
         "grasp_daemon/benchmark.py",
         ("tests/test_benchmark.py",),
-        functions=("grasp_daemon.benchmark.x_wilson_interval__mutmut_*", "grasp_daemon.benchmark.xǁBenchmarkǁ_report__mutmut_*"),
-        note="the rates: wilson_interval and Benchmark._report",
+        functions=("grasp_daemon.benchmark.x_wilson_interval__mutmut_*", "grasp_daemon.benchmark.x__rate__mutmut_*",
+                   "grasp_daemon.benchmark.x_object_rates__mutmut_*", "grasp_daemon.benchmark.x_record_attempt__mutmut_*",
+                   "grasp_daemon.benchmark.xǁBenchmarkǁ_report__mutmut_*"),
+        note="the rates: wilson_interval, _rate, object_rates, record_attempt and Benchmark._report",
     ),
     "ros2": Target(
         "grasp_daemon/ros2.py",
