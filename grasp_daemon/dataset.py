@@ -44,7 +44,6 @@ whatever the number of workers.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import math
@@ -69,6 +68,7 @@ from grasp_daemon.geometry import (
     project,
     transform_points,
 )
+from grasp_daemon.npz import write_npz
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, parse_object_spec
 from grasp_daemon.types import ExecutionReason
 
@@ -84,7 +84,6 @@ RECTANGLE_LABELS = {-1: "not a rectangle label", 0: "in pcdNNNNcneg.txt", 1: "in
 NORMAL_RADIUS = 0.015  # m, as the tabletop segmentation stage estimates normals
 NORMAL_MAX_NEIGHBOURS = 30
 MIN_OBJECT_POINTS = 20  # objects the camera sees less of get no grasps
-_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
 class _Model(BaseModel):
@@ -281,25 +280,6 @@ def grasp_rectangle(
     pixels = project(ends, intrinsics, camera_to_base)
     along = pixels[2] - pixels[1]
     return cornell.rectangle_corners(pixels[0], along, float(np.linalg.norm(along)), float(np.linalg.norm(pixels[4] - pixels[3])))
-
-
-# -- writing plain arrays --------------------------------------------------------------
-
-
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """An ``.npz`` np.load reads with ``allow_pickle=False``, byte-identical for the same arrays
-    (``np.savez`` stamps each member with the current time)."""
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, array in arrays.items():
-            array = np.asarray(array)
-            if array.dtype.hasobject:
-                raise ValueError(f"{name}: object arrays would need pickle")
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            archive.writestr(info, buffer.getvalue())
 
 
 def _json_text(value: Any) -> str:

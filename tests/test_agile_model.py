@@ -59,6 +59,7 @@ def test_the_shipped_model_loads_and_is_small():
     assert load_classifier("default").coef_.shape == (FEATURE_COUNT,)
 
 
+@pytest.mark.sim
 def test_train_refuses_held_out_objects(tmp_path):
     from click.testing import CliRunner
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from grasp_daemon.cli import main
@@ -12,6 +13,7 @@ from grasp_daemon_plugins.haf.model import load_model
 from grasp_daemon_plugins.haf.training import load_data
 
 
+@pytest.mark.sim
 def test_train_haf_labels_scenes_in_the_simulator_and_writes_a_loadable_model(tmp_path):
     data, out = tmp_path / "data", tmp_path / "model"
     arguments = ["train", "haf", "--data", str(data), "--out", str(out), "--scenes", "2", "--candidates-per-segment", "8",

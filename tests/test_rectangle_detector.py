@@ -25,6 +25,7 @@ def detected():
     return segmentation, RectangleDetector(RectangleParams()).detect(inputs)
 
 
+@pytest.mark.sim
 def test_best_grasp_of_each_object_lifts_most_tuning_objects_in_simulation():
     """The first four benchmark scenes (3 random_urdfs 000-399 each, 320x240): the pipeline's
     best rectangle per segment, executed by the PyBullet gripper, lifts most objects."""
@@ -92,6 +93,7 @@ def test_rectangle_config_is_complete_and_selects_the_detector():
     assert (REPO / "config" / "rectangle.yaml").read_text().count("\n") > default_keys  # a full copy, plus params
 
 
+@pytest.mark.sim
 def test_train_and_evaluate_commands_run_on_a_generated_dataset(tmp_path):
     from grasp_daemon.cli import main
 

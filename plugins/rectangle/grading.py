@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from grasp_daemon import cornell
-from grasp_daemon.dataset import GRASPS_FOLDER, load_scene_grasps, write_npz
+from grasp_daemon.dataset import GRASPS_FOLDER, load_scene_grasps
+from grasp_daemon.npz import write_npz
 
 log = logging.getLogger(__name__)
 GRADES_FOLDER = "rectangle_grades"

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp_daemon.npz import write_npz
 from grasp_daemon_plugins.rectangle.features import FeatureGroups
 
 MODEL_FORMAT = "grasp-daemon/rectangle-model/1"
@@ -138,8 +139,6 @@ class RectangleModel:
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
         base.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: np.asarray(getattr(self, name), dtype=np.float64) for name in _ARRAYS}
-        from grasp_daemon.dataset import write_npz  # not at import: the daemon loads this plugin at start
-
         write_npz(base.with_suffix(".npz"), arrays)  # pinned zip timestamps: same model, same bytes
         meta = {"format": MODEL_FORMAT, "groups": list(self.groups.names), "feature_size": self.groups.size,
                 "linear_size": self.groups.linear_size} | self.metadata

@@ -116,7 +116,7 @@ def extract_features(directory: Path, graded: dict[int, GradedImage], settings: 
                      progress: bool = False) -> ImageFeatures:
     """Features of every graded rectangle; cached next to the grades, keyed by the search
     settings and a hash of the grades (a second train or evaluate on the same data reuses them)."""
-    from grasp_daemon.dataset import write_npz
+    from grasp_daemon.npz import write_npz
     from grasp_daemon_plugins.rectangle.grading import GRADES_FOLDER
 
     digest = hashlib.sha256()
