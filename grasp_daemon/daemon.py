@@ -14,6 +14,7 @@ SIGTERM whatever a stage does.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 import time
@@ -42,6 +43,15 @@ SUPERVISE_PERIOD_S = 0.1
 # On stop, how long the pipeline thread may take to finish its frame before the session is
 # closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
 STOP_GRACE_S = 0.3
+# A last resort after SIGTERM: whatever still blocks the orderly stop (a Zenoh session closing under
+# a stage that never returns, interpreter teardown), the process ends this long after the signal.
+EXIT_DEADLINE_S = 1.5
+
+
+def _exit_now() -> None:
+    log.error("the orderly stop took longer than %.1f s after SIGTERM; exiting now", EXIT_DEADLINE_S)
+    logging.shutdown()
+    os._exit(0)
 
 
 class LatestFrame:
@@ -133,8 +143,8 @@ class Daemon:
     def run(self, install_signal_handlers: bool = True) -> None:
         """Process frames until :meth:`stop` (or SIGTERM/SIGINT).  SIGHUP reloads the config."""
         if install_signal_handlers:
-            signal.signal(signal.SIGTERM, lambda *_: self.stop())
-            signal.signal(signal.SIGINT, lambda *_: self.stop())
+            signal.signal(signal.SIGTERM, lambda *_: self._stop_within_deadline())
+            signal.signal(signal.SIGINT, lambda *_: self._stop_within_deadline())
             signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
         status_thread = threading.Thread(target=self._status_loop, name="status", daemon=True)
         # A daemon thread: a stage that never returns must not keep the process alive after SIGTERM.
@@ -221,6 +231,13 @@ class Daemon:
 
     def stop(self) -> None:
         self._stop.set()
+
+    def _stop_within_deadline(self) -> None:
+        """SIGTERM: stop in order, and end the process after EXIT_DEADLINE_S if that blocks."""
+        self.stop()
+        timer = threading.Timer(EXIT_DEADLINE_S, _exit_now)
+        timer.daemon = True
+        timer.start()
 
     def request_reload(self) -> None:
         self._reload_requested.set()
