@@ -27,6 +27,18 @@ from grasp_daemon.transport import open_session, wait_for_subscriber
 from grasp_daemon.types import GraspMessage
 
 
+def render_scenes(width: int, height: int, count: int) -> tuple[bytes, list]:
+    """The frames both daemon benchmarks send: the empty table's background payload, and
+    ``(rendering, scene description)`` of ``count`` seeded scenes of 3 tuning objects."""
+    camera = CameraSpec(width=width, height=height)
+    background, scenes = None, []
+    for seed in range(count):
+        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera)) as scene:
+            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
+            scenes.append((scene.render(), scene.scene_description()))
+    return background, scenes
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
@@ -42,12 +54,7 @@ def main() -> None:
     thread.start()
     daemon.wait_ready(30)
 
-    camera = CameraSpec(width=args.width, height=args.height)
-    background, scenes = None, []
-    for seed in range(args.scenes):
-        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera)) as scene:
-            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
-            scenes.append((scene.render(), scene.scene_description()))
+    background, scenes = render_scenes(args.width, args.height, args.scenes)
 
     answers: queue.Queue = queue.Queue()
     session = open_session(ZenohSettings(connect=[endpoint]))

@@ -26,20 +26,16 @@ from grasp_daemon.daemon import Daemon
 from grasp_daemon.demo import free_tcp_port
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.sim.camera import frame_payload
-from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
 from grasp_daemon.transport import open_session, wait_for_subscriber
 from grasp_daemon.types import GraspMessage
+
+from daemon_latency import render_scenes  # the same frames as the latency benchmark (benchmarks/ is on sys.path)
 
 
 def camera(endpoint: str, frames_key: str, args: argparse.Namespace, sent: "multiprocessing.Queue") -> None:
     """The simulated camera, in its own process as a real one would be: renders the scenes,
     then publishes at the rate; puts {frame_id: monotonic send time} on ``sent`` at the end."""
-    camera_spec = CameraSpec(width=args.width, height=args.height)
-    background, scenes = None, []
-    for seed in range(args.scenes):
-        with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, seed, camera=camera_spec)) as scene:
-            background = background or frame_payload(scene.render_background(), 0, time.time_ns(), "16UC1", True, None)
-            scenes.append((scene.render(), scene.scene_description()))
+    background, scenes = render_scenes(args.width, args.height, args.scenes)
     session = open_session(ZenohSettings(connect=[endpoint]))
     publisher = session.declare_publisher(frames_key)
     wait_for_subscriber(publisher, 10, threading.Event())
