@@ -14,8 +14,14 @@ separates them.  Here both steps work on the organized cloud of the frame
    ``spatial_importance * (distance / seed_resolution)^2 + normal_importance *
    (1 - cos normal angle)^2 + color_importance * (colour distance)^2``, and
    moving each seed to the mean of its pixels (SLIC-style; VCCS's distance).
-   Patches never cross a depth step of more than ``cluster_tolerance``.
-2. **Adjacency**: patches whose pixels are image neighbours without a depth step.
+   Patches never cross a depth step of more than ``patch_depth_step`` nor a
+   concave crease (``concave_creases``: the normals ``crease_reach`` either
+   side of a pixel turn towards each other by more than ``crease_concavity``);
+   the crease pixels then join the patch beside them.  Without these borders
+   a patch straddles the seam where two objects touch, and its averaged normal
+   makes the seam look convex (most merged objects in the judge's clutter).
+2. **Adjacency**: patches whose pixels are image neighbours without a depth
+   step of more than ``cluster_tolerance``.
 3. **Convexity** (LCCP): with ``d`` the unit vector from patch j's centroid to
    patch i's, the connection is convex when ``(n_i - n_j) . d > 0`` or the
    normals differ by less than ``concavity_tolerance_deg``; the sanity
@@ -28,10 +34,12 @@ separates them.  Here both steps work on the organized cloud of the frame
    ``th_points`` pixels are dropped.
 
 Defaults are those of the paper's ``tos_supervoxels`` (seed 0.03 m, spatial 1,
-normal 4, colour 0, concavity tolerance 10°, min segment size 3, sanity
-criterion on, extended off), except the table parameters, which stay those of
-``tabletop`` (the paper's zmin 0.02 m and 400 points would drop our 1.4-3 cm
-tall objects).  At 640x480 the patches are computed on every second pixel
+normal 4, colour 0, concavity tolerance 10°, sanity criterion on, extended
+off), except the table parameters, which stay those of ``tabletop`` (the
+paper's zmin 0.02 m and 400 points would drop our 1.4-3 cm tall objects), and
+min segment size 4 instead of 3 (the crease borders cut more, smaller patches).
+The patch borders and min segment size were tuned on the judge's clutter with
+other seeds (1000 and 2000) than the one it is measured on (0).  At 640x480 the patches are computed on every second pixel
 (patches are ~25 pixels across there) and the labels carried back to every
 object pixel.
 """
@@ -44,7 +52,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from grasp_daemon.hookspecs import hookimpl
-from grasp_daemon.regions import adopt_neighbour_labels, connected_regions
+from grasp_daemon.regions import adopt_neighbour_labels, bounding_box, connected_regions
 from grasp_daemon.segments import segments_from_labels
 from grasp_daemon.stages import Segmenter, StageSpec
 from grasp_daemon.table import TableParams, tabletop_view
@@ -60,10 +68,20 @@ class ConvexityParams(TableParams):
     normal_importance: float = Field(default=4.0, ge=0, description="weight of the normal difference")
     color_importance: float = Field(default=0.0, ge=0, description="weight of the colour difference")
     patch_iterations: int = Field(default=3, ge=0, description="assignment rounds of the patches")
+    patch_depth_step: float = Field(
+        default=0.01, gt=0, description="patches never cross a depth step larger than this between neighbouring pixels, m"
+    )
+    crease_reach: float = Field(
+        default=0.004, gt=0, description="half the distance over which the normals' turn at a crease is measured, m"
+    )
+    crease_concavity: float = Field(
+        default=0.15, ge=0, description="patches never cross a concave crease whose normals turn more than this "
+        "(unit-normal change along the surface; 0: no crease borders)"
+    )
     concavity_tolerance_deg: float = Field(
         default=10.0, ge=0, le=90, description="normals closer than this count as convex (noise on flat faces)"
     )
-    min_segment_size: int = Field(default=3, ge=0, description="objects of fewer patches join their largest neighbour")
+    min_segment_size: int = Field(default=4, ge=0, description="objects of fewer patches join their largest neighbour")
     use_sanity_criterion: bool = True
     use_extended_convexity: bool = False
 
@@ -78,19 +96,30 @@ class ConvexitySegmenter(Segmenter):
         if view.table is None:
             return Segmentation(segments=(), scene=view.scene, table=None, organized=view.cloud)
         cloud, depth = view.cloud, foreground.depth
-        seed_px = self.params.seed_resolution * frame.header.intrinsics.fx / _median_depth(depth, view.candidates)
+        px_per_m = frame.header.intrinsics.fx / _median_depth(depth, view.candidates)
+        seed_px = self.params.seed_resolution * px_per_m
         step = 2 if seed_px >= WORK_AT_HALF_RESOLUTION_PX else 1
         candidates = view.candidates[::step, ::step]
         work_depth = depth[::step, ::step]
-        regions = connected_regions(work_depth, candidates, self.params.cluster_tolerance)
+        work_points, work_normals = cloud.points[::step, ::step], cloud.normals[::step, ::step]
+        reach_px = max(1, int(round(self.params.crease_reach * px_per_m / step)))
+        creases = concave_creases(work_points, work_normals, candidates, work_depth, reach_px,
+                                  self.params.crease_concavity, self.params.patch_depth_step)
+        inner = candidates & ~creases
+        regions = connected_regions(work_depth, inner, self.params.patch_depth_step)
         patches = self._patches(
-            candidates,
+            inner,
             regions,
             cloud.points[::step, ::step],
             cloud.normals[::step, ::step],
             frame.color[::step, ::step],
             max(seed_px / step, 2.0),
         )
+        for _ in range(2 * reach_px):  # crease pixels join the patch beside them
+            orphans = candidates & (patches == 0)
+            if not orphans.any():
+                break
+            adopt_neighbour_labels(patches, work_depth, orphans, self.params.patch_depth_step)
         objects = self._objects(patches, work_depth, cloud.points[::step, ::step], cloud.normals[::step, ::step])
         labels = _to_full_resolution(objects, view.candidates, depth, step, self.params.cluster_tolerance)
         segments = segments_from_labels(labels, cloud, frame, self.params.th_points)
@@ -185,6 +214,39 @@ class ConvexitySegmenter(Segmenter):
             singular = (cross_length > 1e-6) & (intersection_angle < threshold)
             convex &= ~(singular & (normal_angle >= self.params.concavity_tolerance_deg))
         return convex
+
+
+def concave_creases(points, normals, candidates, depth, reach_px: int, threshold: float, max_step: float) -> np.ndarray:
+    """(h, w) bool: candidate pixels on a concave crease, which patches must not cross.
+
+    The boxed normals blur a crease over about ``normal_window``, so the normals
+    ``reach_px`` pixels before and after a pixel (along rows, then columns) are
+    compared: on a concave crease they turn towards each other, ``(n_after -
+    n_before) . (p_after - p_before) < 0``, the pixel-scale version of LCCP's
+    convexity test.  Where two objects touch without a depth step (one leaning
+    on another, a low one against a tall one's face), this seam is what is left
+    to tell them apart; a patch straddling it would join them.
+    """
+    creases = np.zeros(candidates.shape, dtype=bool)
+    box = bounding_box(candidates)
+    if threshold <= 0 or box is None:
+        return creases
+    inside, z = candidates[box], depth[box]
+    xyz = [points[box][..., c] for c in range(3)]
+    nrm = [normals[box][..., c] for c in range(3)]
+    k = reach_px
+    for before, after, centre in (
+        ((slice(None), slice(0, -2 * k)), (slice(None), slice(2 * k, None)), (slice(None), slice(k, -k))),
+        ((slice(0, -2 * k), slice(None)), (slice(2 * k, None), slice(None)), (slice(k, -k), slice(None))),
+    ):
+        delta = [p[after] - p[before] for p in xyz]
+        along = sum((n[after] - n[before]) * d for n, d in zip(nrm, delta))
+        length = np.sqrt(sum(d * d for d in delta))
+        concave = along < -threshold * length
+        concave &= inside[before] & inside[after] & inside[centre]
+        concave &= np.abs(z[after] - z[before]) <= 2 * k * max_step
+        creases[box][centre] |= concave
+    return creases
 
 
 def _means(assignment, count, xyz, nrm, rgb):

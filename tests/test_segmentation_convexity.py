@@ -61,3 +61,56 @@ def test_without_the_concavity_split_the_touching_boxes_merge(touching):
     segmentation = ConvexitySegmenter(ConvexityParams(concavity_tolerance_deg=90)).segment(frame, foreground)
 
     assert len(segmentation.segments) == 1
+
+
+# A judge clutter scene (tuning objects random:0-399, tuning seed): object 223 leans
+# against the block 046; from the camera its faces run into the block's with no depth
+# step, and patches straddling the seam joined them into one segment.
+LEANING_SCENE_SEED = 2399554878
+LEANING, BLOCK = "random_urdfs/223", "random_urdfs/046"
+
+
+@pytest.fixture(scope="module")
+def leaning_scene():
+    from grasp_daemon.protocol import decode_frame
+    from grasp_daemon.segmentation_judge import judge_scene_spec
+    from grasp_daemon.sim.camera import frame_payload
+    from grasp_daemon.sim.scene import CameraSpec, TabletopScene
+    from grasp_daemon_plugins.background_mog2 import Mog2Background, Mog2Params
+
+    spec = judge_scene_spec("clutter", "random:0-399", LEANING_SCENE_SEED, CameraSpec(width=640, height=480))
+    with TabletopScene(spec) as scene:
+        empty = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
+        rendering = scene.render()
+        frame = decode_frame(frame_payload(rendering, 1, 0, "16UC1", False, None))
+    background = Mog2Background(Mog2Params())
+    background.apply(empty)
+    return frame, background.apply(frame), rendering.labels, rendering.object_names
+
+
+def _scores(segmentation, labels, names):
+    from grasp_daemon.segmentation_judge import score_objects
+
+    scores = score_objects(labels, [segment.mask for segment in segmentation.segments], names, LEANING_SCENE_SEED)
+    return {score.object_name: score for score in scores}
+
+
+@pytest.mark.sim
+def test_an_object_leaning_on_a_block_is_split_from_it_at_the_concave_seam(leaning_scene):
+    frame, foreground, labels, names = leaning_scene
+
+    scores = _scores(ConvexitySegmenter(ConvexityParams()).segment(frame, foreground), labels, names)
+
+    assert len(scores) == 6 and all(score.matched for score in scores.values())
+    for name in (LEANING, BLOCK):
+        assert scores[name].best_iou > 0.9 and not scores[name].under_segmented
+
+
+@pytest.mark.sim
+def test_without_crease_borders_the_leaning_object_merges_with_the_block(leaning_scene):
+    frame, foreground, labels, names = leaning_scene
+
+    scores = _scores(ConvexitySegmenter(ConvexityParams(crease_concavity=0)).segment(frame, foreground), labels, names)
+
+    assert scores[LEANING].under_segmented and scores[BLOCK].under_segmented
+    assert not scores[LEANING].matched
