@@ -81,7 +81,7 @@ REASONS: tuple[str, ...] = get_args(ExecutionReason)
 POSITION_MODES = ("centroid", "surface", "beside")
 WIDTH_MODES = ("fit", "narrow", "wide")
 RECTANGLE_LABELS = {-1: "not a rectangle label", 0: "in pcdNNNNcneg.txt", 1: "in pcdNNNNcpos.txt"}
-NORMAL_RADIUS = 0.015  # m, as the tabletop segmentation stage estimates normals
+NORMAL_RADIUS = 0.015  # m, open3d normals of each object's own points (the stages use image-space normals instead)
 NORMAL_MAX_NEIGHBOURS = 30
 MIN_OBJECT_POINTS = 20  # objects the camera sees less of get no grasps
 
