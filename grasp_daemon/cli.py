@@ -206,16 +206,56 @@ def record(config_path, connect, listen, out, frames, duration) -> None:
 @click.argument("path", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--rate", default=1.0, show_default=True, type=click.FloatRange(0), help="speed factor, 0 = as fast as possible")
 @click.option("--loops", default=1, show_default=True, type=click.IntRange(1))
-def replay(config_path, connect, listen, path, rate, loops) -> None:
+@click.option("--overlay", "overlay_dir", default=None, type=click.Path(file_okay=False, path_type=Path),
+              help="write DIR/<index>.png for each replayed frame with the daemon's poses drawn on it")
+@click.option("--answer-timeout", default=10.0, show_default=True, type=click.FloatRange(0),
+              help="with --overlay: seconds to wait after the last frame for the daemon's answers")
+def replay(config_path, connect, listen, path, rate, loops, overlay_dir, answer_timeout) -> None:
     """Publish a recording's frames on the frames key, with their recorded timing."""
     from grasp_daemon.recording import replay as replay_frames
 
     config = _config_or_defaults(config_path)
+    settings = client_settings(config, connect, listen)
+    overlay = None
+    if overlay_dir is not None:
+        from grasp_daemon.snapshot import OverlayWriter
+
+        overlay = OverlayWriter(settings, config.keys.grasps, overlay_dir)
     try:
-        count = replay_frames(client_settings(config, connect, listen), config.keys.frames, path, rate, loops, progress=True)
+        count = replay_frames(settings, config.keys.frames, path, rate, loops, progress=True,
+                              on_publish=None if overlay is None else overlay.published)
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
+    finally:
+        if overlay is not None:
+            written, answered = overlay.finish(answer_timeout)
     click.echo(f"replayed {count} frames from {path}", err=True)
+    if overlay is not None:
+        click.echo(f"wrote {written} pictures to {overlay_dir} ({answered} frames answered by the daemon)", err=True)
+
+
+@main.command()
+@config_option
+@connect_option
+@listen_option
+@click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="PNG file to write")
+@click.option("--timeout", default=10.0, show_default=True, type=click.FloatRange(0),
+              help="seconds to wait for a frame and the daemon's answer")
+@click.option("--background", "include_background", is_flag=True, help="accept an empty-table (background) frame too")
+def snapshot(config_path, connect, listen, out, timeout, include_background) -> None:
+    """Take the next frame and the daemon's poses for it; write them drawn on the image as a PNG."""
+    from grasp_daemon.drawing import write_png
+    from grasp_daemon.snapshot import SnapshotTimeout, picture, take_snapshot
+
+    config = _config_or_defaults(config_path)
+    try:
+        shot = take_snapshot(client_settings(config, connect, listen), config.keys, timeout, include_background)
+        write_png(out, picture(shot.frame, shot.message))
+    except (SnapshotTimeout, OSError) as exc:
+        raise click.ClickException(str(exc)) from None
+    poses = shot.message.poses
+    best = f"; best score {poses[0].score:.3f}, width {poses[0].width * 100:.1f} cm" if poses else ""
+    click.echo(f"wrote {out}: frame {shot.frame.frame_id}, {len(poses)} poses{best}", err=True)
 
 
 @main.command()

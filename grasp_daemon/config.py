@@ -7,6 +7,7 @@ keeps every detector's settings.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from grasp_daemon.extras import missing_extra_message
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
@@ -120,6 +122,29 @@ class GripperSettings(_Section):
         return GripperLimits(max_opening=self.max_opening, finger_depth=self.finger_depth)
 
 
+class FoxgloveSettings(_Section):
+    """The Foxglove live view (docs/foxglove.md): a WebSocket server and/or an MCAP file.
+
+    Needs the ``foxglove`` extra (foxglove-sdk) only when enabled."""
+
+    enabled: bool = False
+    host: str = Field(default="127.0.0.1", description="address the WebSocket server binds (0.0.0.0: every interface)")
+    port: int = Field(default=8765, ge=0, le=65535, description="WebSocket port (0: any free port)")
+    serve: bool = Field(default=True, description="serve the WebSocket protocol (false: only write the MCAP file)")
+    mcap: Path | None = Field(
+        default=None, description="also write every channel to this MCAP file (a name with a time suffix if it exists)"
+    )
+    base_frame: str = Field(default="base_link", description="frame id of the robot base in the 3-D panel")
+    camera_frame: str = Field(default="camera", description="frame id of the camera (optical: x right, y down, z forward)")
+    max_cloud_points: int = Field(default=20000, ge=100, le=2_000_000, description="the scene cloud is subsampled to this")
+
+    @model_validator(mode="after")
+    def _sdk_installed(self) -> "FoxgloveSettings":
+        if self.enabled and importlib.util.find_spec("foxglove") is None:
+            raise ValueError(missing_extra_message("foxglove.enabled", "foxglove"))
+        return self
+
+
 class DaemonConfig(_Section):
     # The daemon listens where the other tools connect by default.
     zenoh: ZenohSettings = ZenohSettings(listen=[DEFAULT_ENDPOINT])
@@ -134,6 +159,7 @@ class DaemonConfig(_Section):
     gripper: GripperSettings = GripperSettings()
     grasp_filter: GraspFilterConfig = GraspFilterConfig()
     ros2: Ros2Settings = Ros2Settings()
+    foxglove: FoxgloveSettings = FoxgloveSettings()
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     frame_deadline_s: float = Field(

@@ -38,7 +38,7 @@ from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageL
 log = logging.getLogger("grasp_daemon")
 
 LATENCY_WINDOW = 500  # frames kept for the status percentiles
-RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2")  # bound to the session
+RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2", "foxglove")  # bound to the session
 SUPERVISE_PERIOD_S = 0.1
 # On stop, how long the pipeline thread may take to finish its frame before the session is
 # closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
@@ -131,6 +131,7 @@ class Daemon:
         self._frame_started: float | None = None  # monotonic time the frame now in the stages arrived there
         self._frame_in_progress: int | None = None
         self._last_answered: float | None = None
+        self._observers: list[object] = []
         self.stalled = False
 
     @classmethod
@@ -258,8 +259,25 @@ class Daemon:
             for name in ("grasps", "executions", "status", "errors")
         }
         self._ros2 = Ros2GraspPublisher(self._session, config.ros2) if config.ros2.enabled else None
+        self._start_observers()
         self._declare_token()
         self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
+
+    def _start_observers(self) -> None:
+        for observers in self.plugin_manager.hook.grasp_daemon_observers(config=self.resolved.config):
+            for observer in observers or []:
+                self.plugin_manager.register(observer)
+                self._observers.append(observer)
+
+    def _stop_observers(self) -> None:
+        for observer in self._observers:
+            self.plugin_manager.unregister(observer)
+            try:
+                if callable(close := getattr(observer, "close", None)):
+                    close()
+            except Exception:
+                log.exception("closing observer %r failed", observer)
+        self._observers = []
 
     def _declare_token(self) -> None:
         if self._session is not None and self._token is None:
@@ -279,6 +297,7 @@ class Daemon:
         else:  # closing an executor under a running stage could crash it; the process ends anyway
             current = stage_in_progress(self._worker)
             log.warning("a stage (%s) was still running at stop; pipeline not closed", current[0] if current else "daemon")
+        self._stop_observers()
         if self._session is not None:
             # Closing the session undeclares everything declared on it.
             self._session.close()

@@ -13,8 +13,9 @@ import importlib.util
 import sys
 
 SIM_EXTRA = "sim"
+FOXGLOVE_EXTRA = "foxglove"
 # top-level module -> the extra that installs it
-OPTIONAL_MODULES: dict[str, str] = {"pybullet": SIM_EXTRA, "pybullet_data": SIM_EXTRA}
+OPTIONAL_MODULES: dict[str, str] = {"pybullet": SIM_EXTRA, "pybullet_data": SIM_EXTRA, "foxglove": FOXGLOVE_EXTRA}
 # the newest Python that pybullet publishes wheels for
 PYBULLET_WHEELS_UP_TO = (3, 11)
 

@@ -62,6 +62,18 @@ def grasp_daemon_frame_processed(result: PipelineResult) -> None:
 
 
 @hookspec
+def grasp_daemon_observers(config) -> list[object]:
+    """Return the observers a daemon starting with ``config`` (a DaemonConfig) should have.
+
+    Each observer is an object with ``@hookimpl`` methods (``grasp_daemon_frame_processed``,
+    ``grasp_daemon_error``); the daemon registers it for the life of its Zenoh session and,
+    when stopping, unregisters it and calls its ``close()`` if it has one.  Use this for
+    observers that need the config (a port, a file), such as the Foxglove live view; return
+    ``[]`` when the config does not ask for yours.  An exception here stops the daemon's start.
+    """
+
+
+@hookspec
 def grasp_daemon_error(report: ErrorReport) -> None:
     """Called for every error the daemon reports on its errors key."""
 

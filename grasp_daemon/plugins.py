@@ -27,6 +27,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.agile",
     "grasp_daemon_plugins.executor_publish",
     "grasp_daemon_plugins.executor_pybullet",
+    "grasp_daemon_plugins.foxglove",
 )
 
 

@@ -14,7 +14,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import zenoh
 from mcap.exceptions import EndOfFile, McapError
@@ -108,9 +108,11 @@ def replay(
     stop: threading.Event | None = None,
     progress: bool = False,
     wait_for_subscriber_s: float = 5.0,
+    on_publish: Callable[[bytes], None] | None = None,
 ) -> int:
     """Publish a recording's frames on ``key``.  ``rate`` scales the recorded spacing
-    (2.0 = twice as fast; 0 = as fast as possible).  Returns the frames published."""
+    (2.0 = twice as fast; 0 = as fast as possible).  ``on_publish`` is called with each
+    payload just before it is put.  Returns the frames published."""
     stop = stop or threading.Event()
     recorded = list(read_frames(path))
     if not recorded:
@@ -131,6 +133,8 @@ def replay(
                             return published
                     elif stop.is_set():
                         return published
+                    if on_publish is not None:
+                        on_publish(frame.payload)
                     publisher.put(frame.payload)
                     published += 1
                     bar.update()
