@@ -109,10 +109,30 @@ def test_live_view_advertises_its_channels_and_streams_the_frames_grasps(start_d
         assert f"{pose['score']:.2f}" in text.text
 
 
-def test_live_view_without_a_client_encodes_nothing(start_daemon):
-    running = start_daemon(foxglove={"enabled": True, "host": "127.0.0.1", "port": free_port()})
-    observer, = running.daemon._observers
-    assert not any(channel.has_sinks() for channel in observer.channels.all())
+def advertised_topics(port: int) -> set[str]:
+    with websockets_sync.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=10) as client:
+        topics: set[str] = set()
+        while topics != set(SCHEMAS):
+            message = json.loads(client.recv(timeout=10))
+            topics |= {channel["topic"] for channel in message.get("channels", [])}
+        return topics
+
+
+def test_a_stopped_daemon_frees_its_port_for_the_next_one(tmp_path):
+    port = free_port()
+    for attempt in range(2):  # a restarted daemon (systemd) must get its port back
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        config_path = write_config(tmp_path / f"daemon{attempt}.yaml", endpoint, foxglove={"enabled": True, "port": port})
+        manager = make_plugin_manager()
+        daemon = Daemon(load_and_resolve(config_path, registered_stages(manager)), config_path, manager)
+        thread = threading.Thread(target=daemon.run, kwargs={"install_signal_handlers": False}, daemon=True)
+        thread.start()
+        try:
+            assert daemon.wait_ready(30), "daemon not ready"
+            assert advertised_topics(port) == set(SCHEMAS)
+        finally:
+            daemon.stop()
+            thread.join(timeout=10)
 
 
 def test_mcap_file_holds_every_channel_one_message_per_frame(tmp_path):

@@ -285,3 +285,14 @@ def test_daemon_from_the_wheel_answers_the_minimal_publisher_with_poses_from_eve
         if detector == "pca":
             assert pose["position"][2] == pytest.approx(0.63, abs=0.02)
             assert 0.045 < pose["width"]
+
+
+def test_foxglove_view_without_its_extra_is_refused_with_one_line_naming_the_extra(core_venv):
+    config = yaml.safe_load((REPO / "config" / "default.yaml").read_text())
+    assert core_venv.run("python", "-c", "import foxglove").returncode != 0  # the core leaves foxglove-sdk out
+    config["foxglove"] = {"enabled": True}
+    (core_venv.workdir / "foxglove.yaml").write_text(yaml.safe_dump(config))
+    for command in ("check-config foxglove.yaml", "run --config foxglove.yaml"):
+        run = core_venv.run("grasp-daemon", *command.split(), timeout=120)
+        assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
+        assert "foxglove.enabled needs foxglove" in run.stderr and "pip install 'grasp-daemon[foxglove]'" in run.stderr
