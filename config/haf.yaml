@@ -73,3 +73,10 @@ frame_deadline_s: 2.0      # a frame longer than this in background..filter: sta
 executor_deadline_s: 30.0  # likewise for one executor call (the pybullet executor takes seconds per grasp)
 min_valid_depth: 0.05
 max_frame_pixels: 2097152   # 2 MP (admits 1920x1080); larger frames are refused as bad_frame
+
+# The Foxglove live view (needs grasp-daemon[foxglove]; docs/foxglove.md): connect Foxglove to ws://host:port.
+foxglove:
+  enabled: false
+  host: 127.0.0.1
+  port: 8765
+  mcap: null          # a path: also write the channels to this MCAP file

@@ -134,6 +134,10 @@ class FoxgloveSettings(_Section):
     mcap: Path | None = Field(
         default=None, description="also write every channel to this MCAP file (a name with a time suffix if it exists)"
     )
+    mcap_compression: Literal["zstd", "lz4", "none"] = Field(
+        default="zstd", description="chunk compression of the MCAP file (zstd compresses on its own threads, lz4 and "
+        "none on the processing loop's: see docs/benchmarks.md)"
+    )
     base_frame: str = Field(default="base_link", description="frame id of the robot base in the 3-D panel")
     camera_frame: str = Field(default="camera", description="frame id of the camera (optical: x right, y down, z forward)")
     max_cloud_points: int = Field(default=20000, ge=100, le=2_000_000, description="the scene cloud is subsampled to this")

@@ -127,14 +127,19 @@ def draw_overlay(
 
 
 def _label(image: np.ndarray, text: str, origin: tuple[int, int], color: tuple[int, int, int]) -> None:
-    """Text with a dark outline, readable on a light table and a dark floor alike."""
-    cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.42, (0, 0, 0), 2, cv2.LINE_AA)
-    cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.42, color, 1, cv2.LINE_AA)
+    """Text on a darkened box, readable on a light table and a dark floor alike."""
+    (width, height), baseline = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+    x, y = origin
+    u0, v0 = max(0, x - 2), max(0, y - height - 3)
+    u1, v1 = min(image.shape[1], x + width + 2), min(image.shape[0], y + baseline + 1)
+    if u1 > u0 and v1 > v0:
+        image[v0:v1, u0:u1] = (image[v0:v1, u0:u1] * 0.35).astype(np.uint8)
+    cv2.putText(image, text, origin, cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1, cv2.LINE_AA)
 
 
 def write_png(path: str | Path, image_rgb: np.ndarray) -> Path:
     """Write an RGB image as PNG (OpenCV writes BGR); raises OSError naming the file when it cannot."""
     path = Path(path)
-    if not cv2.imwrite(str(path), cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)):
+    if not cv2.imwrite(str(path), cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise OSError(f"{path}: could not write the PNG (does the directory exist and is it writable?)")
     return path

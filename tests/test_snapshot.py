@@ -43,10 +43,12 @@ def test_snapshot_draws_the_best_grasp_on_the_object(start_daemon, tmp_path):
     out = tmp_path / "grasp.png"
     snapshot = subprocess.Popen([*CLI, "snapshot", "--out", str(out), "--connect", running.endpoint, "--timeout", "60"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    scene = render([SMALL_BOX], frame_id=1)
+    scene, empty = render([SMALL_BOX], frame_id=1), render(frame_id=0, background=True)
     while snapshot.poll() is None:  # until the snapshot has subscribed and taken a frame
+        running.send(payload_of(empty))  # an empty-table frame is no snapshot: it must wait for the scene
+        time.sleep(0.15)
         running.send(payload_of(scene))
-        time.sleep(0.3)
+        time.sleep(0.15)
     _, stderr = snapshot.communicate()
     assert snapshot.returncode == 0, stderr
     assert "1 poses" in stderr

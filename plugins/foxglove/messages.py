@@ -98,20 +98,23 @@ def point_cloud(frame: Frame, segmentation: Segmentation, base_frame: str, max_p
     scene = segmentation.scene
     stride = max(1, -(-len(scene.points) // max_points))
     points, pixels = scene.points[::stride], scene.pixels[::stride]
-    rgb = frame.color[pixels[:, 1], pixels[:, 0]] if len(pixels) else np.zeros((0, 3), np.uint8)
+    width = frame.header.width
+    flat = pixels[:, 1].astype(np.intp) * width + pixels[:, 0]  # linear indices: one gather instead of two
+    rgb = frame.color.reshape(-1, 3).take(flat, axis=0)
     if segmentation.segments:
-        labels = np.full(frame.depth.shape, -1, dtype=np.int32)
+        # Label only the segments' own pixels (not whole-image masks): the cost follows the objects' size.
+        labels = np.full(frame.depth.size, -1, dtype=np.int32)
         for segment in segmentation.segments:
-            labels[segment.mask] = segment.segment_id
-        point_labels = labels[pixels[:, 1], pixels[:, 0]]
-        palette = {sid: np.array(segment_color(sid), np.uint8) for sid in np.unique(point_labels) if sid >= 0}
-        rgb = rgb.copy()
-        for sid, color in palette.items():
-            rgb[point_labels == sid] = color
-    packed = np.empty(len(points), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgba", "u1", 4)])
-    packed["x"], packed["y"], packed["z"] = points[:, 0], points[:, 1], points[:, 2]
-    packed["rgba"][:, :3] = rgb
-    packed["rgba"][:, 3] = 255
+            labels[segment.pixels[:, 1].astype(np.intp) * width + segment.pixels[:, 0]] = segment.segment_id
+        point_labels = labels.take(flat)
+        for sid in np.unique(point_labels[point_labels >= 0]):
+            rgb[point_labels == sid] = segment_color(int(sid))
+    # One float32 row per point: x, y, z and the four colour bytes packed in the fourth float.
+    packed = np.empty((len(points), 4), dtype="<f4")
+    packed[:, :3] = points
+    rgba = packed[:, 3:].view(np.uint8)
+    rgba[:, :3] = rgb
+    rgba[:, 3] = 255
     f32, u8 = PackedElementFieldNumericType.Float32, PackedElementFieldNumericType.Uint8
     fields = [PackedElementField(name=name, offset=4 * i, type=f32) for i, name in enumerate("xyz")]
     fields += [PackedElementField(name=name, offset=12 + i, type=u8) for i, name in enumerate(("red", "green", "blue", "alpha"))]

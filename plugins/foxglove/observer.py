@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from grasp_daemon.config import FoxgloveSettings
 from grasp_daemon.drawing import segment_outlines
@@ -29,6 +30,12 @@ def unused_path(path: Path) -> Path:
     if not path.exists():
         return path
     return path.with_name(f"{path.stem}-{time.strftime('%Y%m%dT%H%M%S')}-{time.time_ns() % 1_000_000:06d}{path.suffix}")
+
+
+def mcap_options(compression: str) -> MCAPWriteOptions:
+    # zstd compresses full chunks on the SDK's own threads; lz4 on the thread that logs (the loop).
+    chosen = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}[compression]
+    return MCAPWriteOptions(compression=chosen, profile="grasp-daemon")
 
 
 class FoxgloveObserver:
@@ -52,7 +59,8 @@ class FoxgloveObserver:
         if settings.mcap is not None:
             self.mcap_path = unused_path(settings.mcap)
             try:
-                self.mcap = foxglove.open_mcap(self.mcap_path, context=self.context)
+                self.mcap = foxglove.open_mcap(self.mcap_path, context=self.context,
+                                               writer_options=mcap_options(settings.mcap_compression))
             except Exception as exc:
                 self.close()
                 raise RuntimeError(f"foxglove.mcap: cannot write {self.mcap_path}: {exc}") from exc
