@@ -13,6 +13,7 @@ import click
 
 from grasp_daemon.config import ConfigError, DaemonConfig, ZenohSettings, load_and_resolve, load_config
 from grasp_daemon.extras import MissingExtra, missing_extra_message, missing_optional_module, require_simulator
+from grasp_daemon.hookspecs import ObserverStartError
 from grasp_daemon.resources import default_config_path
 from grasp_daemon.transport import TransportError
 
@@ -59,7 +60,7 @@ class _Group(click.Group):
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
-        except (ConfigError, TransportError, MissingExtra) as exc:
+        except (ConfigError, TransportError, MissingExtra, ObserverStartError) as exc:
             raise click.ClickException(str(exc)) from None
         except ModuleNotFoundError as exc:  # e.g. a plugin's train command that needs the simulator
             if (module := missing_optional_module(exc)) is None:

@@ -37,6 +37,13 @@ from grasp_daemon.types import ErrorReport, PipelineResult
 PROJECT_NAME = "grasp_daemon"
 
 hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+
+
+class ObserverStartError(RuntimeError):
+    """An observer from ``grasp_daemon_observers`` could not start (a port taken, a file not
+    writable): the message names the setting and the problem; the daemon does not start."""
+
+
 hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
 
 
@@ -69,7 +76,8 @@ def grasp_daemon_observers(config) -> list[object]:
     ``grasp_daemon_error``); the daemon registers it for the life of its Zenoh session and,
     when stopping, unregisters it and calls its ``close()`` if it has one.  Use this for
     observers that need the config (a port, a file), such as the Foxglove live view; return
-    ``[]`` when the config does not ask for yours.  An exception here stops the daemon's start.
+    ``[]`` when the config does not ask for yours.  Raise :class:`ObserverStartError` naming the
+    setting when yours cannot start: the daemon does not start (``grasp-daemon run`` says why in one line).
     """
 
 

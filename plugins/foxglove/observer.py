@@ -17,7 +17,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from grasp_daemon.config import FoxgloveSettings
 from grasp_daemon.drawing import segment_outlines
-from grasp_daemon.hookspecs import hookimpl
+from grasp_daemon.hookspecs import ObserverStartError, hookimpl
 from grasp_daemon.types import PipelineResult
 from grasp_daemon_plugins.foxglove import messages
 from grasp_daemon_plugins.foxglove.channels import LiveChannels
@@ -54,7 +54,7 @@ class FoxgloveObserver:
                 self.server = foxglove.start_server(name="grasp-daemon", host=settings.host, port=settings.port,
                                                     context=self.context)
             except Exception as exc:
-                raise RuntimeError(f"foxglove: cannot serve on {settings.host}:{settings.port}: {exc}") from exc
+                raise ObserverStartError(f"foxglove: cannot serve on {settings.host}:{settings.port}: {exc}") from exc
             log.info("Foxglove live view on ws://%s:%d", settings.host, self.server.port)
         if settings.mcap is not None:
             self.mcap_path = unused_path(settings.mcap)
@@ -63,7 +63,7 @@ class FoxgloveObserver:
                                                writer_options=mcap_options(settings.mcap_compression))
             except Exception as exc:
                 self.close()
-                raise RuntimeError(f"foxglove.mcap: cannot write {self.mcap_path}: {exc}") from exc
+                raise ObserverStartError(f"foxglove.mcap: cannot write {self.mcap_path}: {exc}") from exc
             log.info("Foxglove channels written to %s", self.mcap_path)
 
     @property
