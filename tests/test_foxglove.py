@@ -26,6 +26,9 @@ from mcap.reader import make_reader  # noqa: E402
 from conftest import RunningDaemon, free_port, write_config  # noqa: E402
 from grasp_daemon.config import load_and_resolve  # noqa: E402
 from grasp_daemon.daemon import Daemon  # noqa: E402
+from grasp_daemon.hookspecs import hookimpl  # noqa: E402
+from grasp_daemon.stages import Executor, StageParams, StageSpec  # noqa: E402
+from grasp_daemon.types import ExecutionResult  # noqa: E402
 from grasp_daemon.plugins import make_plugin_manager, registered_stages  # noqa: E402
 from grasp_daemon.protocol import encode_frame  # noqa: E402
 from grasp_daemon_plugins.foxglove.channels import (  # noqa: E402
@@ -135,12 +138,29 @@ def test_a_stopped_daemon_frees_its_port_for_the_next_one(tmp_path):
             thread.join(timeout=10)
 
 
+class BestPoseExecutor(Executor):
+    """Reports the best pose as lifted without moving anything: a gripper that always succeeds."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def execute(self, inputs):
+        return [ExecutionResult(pose=pose, success=True, reason="lifted", object_name="box", world="segments",
+                                sim_time_s=0.0, wall_time_s=0.0, executor="best") for pose in inputs.poses[:1]]
+
+
+class BestPoseExecutorPlugin:
+    @hookimpl
+    def grasp_daemon_register_stages(self):
+        return [StageSpec("executor", "best", StageParams, BestPoseExecutor, "reports the best pose lifted")]
+
+
 def test_mcap_file_holds_every_channel_one_message_per_frame(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     mcap_path = tmp_path / "live.mcap"
-    config_path = write_config(tmp_path / "daemon.yaml", endpoint,
+    config_path = write_config(tmp_path / "daemon.yaml", endpoint, executor="best",
                                foxglove={"enabled": True, "serve": False, "mcap": str(mcap_path)})
-    manager = make_plugin_manager()
+    manager = make_plugin_manager((BestPoseExecutorPlugin(),))
     daemon = Daemon(load_and_resolve(config_path, registered_stages(manager)), config_path, manager)
     thread = threading.Thread(target=daemon.run, kwargs={"install_signal_handlers": False}, daemon=True)
     thread.start()
@@ -152,6 +172,8 @@ def test_mcap_file_holds_every_channel_one_message_per_frame(tmp_path):
                       render([SMALL_BOX], frame_id=2)):
             running.send(payload_of(frame))
             answers.append(running.grasps.next(where=lambda m, f=frame: m["frame_id"] == f.frame_id))
+            if answers[-1]["poses"]:
+                running.executions.next(where=lambda m, f=frame: m["pose"]["frame_id"] == f.frame_id)
     finally:
         running.close()
         daemon.stop()
@@ -163,9 +185,11 @@ def test_mcap_file_holds_every_channel_one_message_per_frame(tmp_path):
         summary = reader.get_summary()
         schemas = {channel.topic: summary.schemas[channel.schema_id].name for channel in summary.channels.values()}
         counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
-        grasps = [json.loads(message.data) for _, channel, message in reader.iter_messages(topics=[GRASPS_TOPIC])]
-    # The MCAP writer adds a channel with its first message; the publish executor executes
-    # nothing, so there are no executions (and the log has one line per frame).
-    assert schemas == {topic: name for topic, name in SCHEMAS.items() if topic != EXECUTIONS_TOPIC}
-    assert counts == {topic: 3 for topic in schemas}
+        grasps = [json.loads(message.data) for _, _, message in reader.iter_messages(topics=[GRASPS_TOPIC])]
+        executions = [json.loads(message.data) for _, _, message in reader.iter_messages(topics=[EXECUTIONS_TOPIC])]
+    assert schemas == SCHEMAS
+    # one message per frame on every channel; an execution for each of the two frames with poses,
+    # and the log has a line per frame and per execution
+    assert counts == {**{topic: 3 for topic in SCHEMAS}, EXECUTIONS_TOPIC: 2, "/grasp_daemon/log": 5}
     assert [len(m["poses"]) for m in grasps] == [len(a["poses"]) for a in answers] == [0, 2, 1]
+    assert [e["pose"] for e in executions] == [grasps[1]["poses"][0], grasps[2]["poses"][0]]
