@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 import time
 
 import cv2
@@ -90,3 +91,25 @@ def test_replay_overlay_writes_one_picture_per_frame_with_its_grasps(start_daemo
     assert "3 frames answered" in replay.stderr
     drawn = [best_grasp_strokes(read_rgb(overlay / f"{i}.png"), frame.color).sum() for i, frame in enumerate(frames)]
     assert drawn[0] == 0 and drawn[1] > 20 and drawn[2] > 20  # the empty table has no grasp
+
+
+def test_snapshot_passes_over_empty_table_frames_and_their_empty_answers(start_daemon):
+    from grasp_daemon.config import ZenohSettings
+    from grasp_daemon.snapshot import take_snapshot
+
+    running = start_daemon()
+    taken: list = []
+    settings = ZenohSettings(mode="client", connect=[running.endpoint])
+    thread = threading.Thread(target=lambda: taken.append(take_snapshot(settings, running.daemon.keys, timeout_s=60)))
+    thread.start()
+    time.sleep(2.0)  # the snapshot's subscribers are declared
+    for _ in range(3):  # answered with no poses: not what a snapshot is for
+        running.send(payload_of(render(frame_id=0, background=True)))
+        running.grasps.next(where=lambda m: m["frame_id"] == 0)
+    scene = render([SMALL_BOX], frame_id=1)
+    while thread.is_alive():
+        running.send(payload_of(scene))
+        thread.join(timeout=0.3)
+    (shot,) = taken
+    assert shot.frame.frame_id == 1 and not shot.frame.header.background
+    assert len(shot.message.poses) == 1 and shot.message.frame_id == 1
