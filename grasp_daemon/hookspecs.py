@@ -37,6 +37,13 @@ from grasp_daemon.types import ErrorReport, PipelineResult
 PROJECT_NAME = "grasp_daemon"
 
 hookspec = pluggy.HookspecMarker(PROJECT_NAME)
+
+
+class ObserverStartError(RuntimeError):
+    """An observer from ``grasp_daemon_observers`` could not start (a port taken, a file not
+    writable): the message names the setting and the problem; the daemon does not start."""
+
+
 hookimpl = pluggy.HookimplMarker(PROJECT_NAME)
 
 
@@ -58,6 +65,19 @@ def grasp_daemon_frame_processed(result: PipelineResult) -> None:
 
     Runs in the processing loop: keep it fast, and do not block.  An exception
     here is logged and reported like a failing stage.
+    """
+
+
+@hookspec
+def grasp_daemon_observers(config) -> list[object]:
+    """Return the observers a daemon starting with ``config`` (a DaemonConfig) should have.
+
+    Each observer is an object with ``@hookimpl`` methods (``grasp_daemon_frame_processed``,
+    ``grasp_daemon_error``); the daemon registers it for the life of its Zenoh session and,
+    when stopping, unregisters it and calls its ``close()`` if it has one.  Use this for
+    observers that need the config (a port, a file), such as the Foxglove live view; return
+    ``[]`` when the config does not ask for yours.  Raise :class:`ObserverStartError` naming the
+    setting when yours cannot start: the daemon does not start (``grasp-daemon run`` says why in one line).
     """
 
 
