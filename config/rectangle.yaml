@@ -3,6 +3,10 @@
 # Swap the detector by changing one line: `detector: pca` -> `detector: <another installed
 # detector>` (`grasp-daemon plugins` lists them).
 
+# This daemon's name: its ROS 2 node name, its line in `grasp-daemon status`, and what
+# {name} in the keys and topics below becomes (one daemon per camera: give each its own).
+name: grasp_daemon
+
 zenoh:
   mode: peer
   listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
@@ -69,9 +73,21 @@ grasp_filter:
 ros2:
   enabled: false
   domain_id: 0
+  grasps_topic: /grasp_daemon/grasps        # grasp_daemon_msgs/msg/GraspArray (width, score, ...)
   poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
   best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
   frame_id: base_link
+
+# Where frames come from: native (keys.frames, docs/protocol.md) or ros2 (a ROS 2 camera driver
+# over rmw_zenoh: color Image, depth Image registered to color, CameraInfo; see docs/ros2.md).
+input: native
+ros2_input:
+  color_topic: /camera/camera/color/image_raw
+  depth_topic: /camera/camera/aligned_depth_to_color/image_raw
+  info_topic: /camera/camera/color/camera_info
+  stamp_tolerance_s: 0.01     # color and depth stamps may differ by this much
+  camera_to_base: null        # 4x4 row-major, camera optical frame -> base (required with input: ros2)
+  background_frames: 0        # the first N frames show the empty workspace (for the background model)
 
 max_poses: 10
 status_period_s: 1.0

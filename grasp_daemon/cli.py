@@ -183,6 +183,39 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scen
 @config_option
 @connect_option
 @listen_option
+@click.option("--wait", default=2.5, show_default=True, type=click.FloatRange(0.1, 60),
+              help="seconds to wait for each daemon's status message")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object per daemon instead of a table")
+def status(config_path, connect, listen, wait, as_json) -> None:
+    """List every running daemon reachable from here (their liveliness tokens) with its last status."""
+    from grasp_daemon.registry import list_daemons
+    from grasp_daemon.transport import open_session
+
+    session = open_session(client_settings(_config_or_defaults(config_path), connect, listen))
+    try:
+        daemons = list_daemons(session, wait)
+    finally:
+        session.close()
+    if as_json:
+        for daemon in daemons:
+            click.echo(json.dumps({"name": daemon.name, "status_key": daemon.status_key, "status": daemon.status}))
+        return
+    if not daemons:
+        click.echo("no daemon found")
+        return
+    click.echo(f"{'name':<20} {'state':<8} {'detector':<10} {'processed':>9} {'errors':>6} {'last frame':>10}  status key")
+    for daemon in daemons:
+        last = daemon.status or {}
+        age = last.get("last_frame_age_s")
+        click.echo(f"{daemon.name:<20} {last.get('state', '(none)'):<8} {last.get('detector', '-'):<10} "
+                   f"{last.get('frames_processed', '-'):>9} {last.get('errors', '-'):>6} "
+                   f"{'-' if age is None else f'{age:.1f} s':>10}  {daemon.status_key}")
+
+
+@main.command()
+@config_option
+@connect_option
+@listen_option
 @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="MCAP file to write")
 @click.option("--frames", default=None, type=click.IntRange(1), help="stop after this many frames")
 @click.option("--duration", default=None, type=click.FloatRange(0), help="stop after this many seconds")

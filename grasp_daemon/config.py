@@ -19,6 +19,8 @@ from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
 from grasp_daemon.ros2 import Ros2Settings
+from grasp_daemon.ros2_discovery import ROS_NAME
+from grasp_daemon.ros2_input import Ros2InputSettings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
 from grasp_daemon.types import GripperLimits
 
@@ -120,7 +122,30 @@ class GripperSettings(_Section):
         return GripperLimits(max_opening=self.max_opening, finger_depth=self.finger_depth)
 
 
+DEFAULT_NAME = "grasp_daemon"
+NAME_PLACEHOLDER = "{name}"
+
+
+def _expand_name(data: Any) -> Any:
+    """``{name}`` in the keys and the ROS 2 topics becomes the daemon's name (before validation)."""
+    if not isinstance(data, dict):
+        return data
+    name = data.get("name", DEFAULT_NAME)
+    if not isinstance(name, str) or not ROS_NAME.fullmatch(name):
+        return data  # the name field's own check reports it
+    expanded = dict(data)
+    for section in ("keys", "ros2", "ros2_input"):
+        if isinstance(data.get(section), dict):
+            expanded[section] = {field: value.replace(NAME_PLACEHOLDER, name) if isinstance(value, str) else value
+                                 for field, value in data[section].items()}
+    return expanded
+
+
 class DaemonConfig(_Section):
+    name: str = Field(
+        default=DEFAULT_NAME,
+        description="this daemon's name (one per camera): its ROS 2 node name, its status entry, and {name} in keys and topics",
+    )
     # The daemon listens where the other tools connect by default.
     zenoh: ZenohSettings = ZenohSettings(listen=[DEFAULT_ENDPOINT])
     keys: Keys = Keys()
@@ -134,6 +159,10 @@ class DaemonConfig(_Section):
     gripper: GripperSettings = GripperSettings()
     grasp_filter: GraspFilterConfig = GraspFilterConfig()
     ros2: Ros2Settings = Ros2Settings()
+    input: Literal["native", "ros2"] = Field(
+        default="native", description="native: frames on keys.frames (docs/protocol.md); ros2: ros2_input's camera topics"
+    )
+    ros2_input: Ros2InputSettings = Ros2InputSettings()
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     frame_deadline_s: float = Field(
@@ -146,6 +175,25 @@ class DaemonConfig(_Section):
     max_frame_pixels: int = Field(
         default=DEFAULT_MAX_FRAME_PIXELS, ge=1, le=8192 * 8192, description="larger frames are refused as bad_frame"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _names_in_keys(cls, data: Any) -> Any:
+        return _expand_name(data)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, value: str) -> str:
+        if not ROS_NAME.fullmatch(value):
+            raise ValueError(f"{value!r} is not a valid name: letters, digits and _, not starting with a digit "
+                             "(it is a ROS node name and part of Zenoh keys)")
+        return value
+
+    @model_validator(mode="after")
+    def _ros2_camera_placed(self) -> "DaemonConfig":
+        if self.input == "ros2" and self.ros2_input.camera_to_base is None:
+            raise ValueError("input: ros2 needs ros2_input.camera_to_base (the camera optical frame in the base frame, 4x4)")
+        return self
 
     @field_validator("params")
     @classmethod

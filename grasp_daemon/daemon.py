@@ -30,7 +30,11 @@ from grasp_daemon.config import ConfigError, ResolvedConfig, load_and_resolve
 from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure, stage_in_progress
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import FrameError, decode_frame
+from grasp_daemon.registry import announcement_key
 from grasp_daemon.ros2 import Ros2GraspPublisher
+from grasp_daemon.ros2_discovery import Ros2Node
+from grasp_daemon.ros2_input import Ros2CameraInput, Ros2FramePair
+from grasp_daemon.ros2_messages import StampError
 from grasp_daemon.sdnotify import SystemdNotifier, watchdog_interval
 from grasp_daemon.transport import open_session
 from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageLatency
@@ -38,7 +42,7 @@ from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageL
 log = logging.getLogger("grasp_daemon")
 
 LATENCY_WINDOW = 500  # frames kept for the status percentiles
-RESTART_ONLY_SETTINGS = ("zenoh", "keys", "status_period_s", "ros2")  # bound to the session
+RESTART_ONLY_SETTINGS = ("name", "zenoh", "keys", "status_period_s", "ros2", "input", "ros2_input")  # bound to the session
 SUPERVISE_PERIOD_S = 0.1
 # On stop, how long the pipeline thread may take to finish its frame before the session is
 # closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
@@ -55,7 +59,8 @@ def _exit_now() -> None:
 
 
 class LatestFrame:
-    """A one-slot mailbox: keeps only the newest payload and counts the ones it replaced.
+    """A one-slot mailbox: keeps only the newest frame (a native payload or a ROS 2 image pair)
+    and counts the ones it replaced.
 
     Zenoh's ``RingChannel(1)`` keeps the latest too, but cannot say how many it
     dropped; the status needs that number.
@@ -63,13 +68,15 @@ class LatestFrame:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._payload: bytes | None = None
+        self._payload: bytes | Ros2FramePair | None = None
         self._arrived = threading.Event()
         self.received = 0
         self.dropped = 0
 
     def offer(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
+        self.offer_payload(sample.payload.to_bytes())
+
+    def offer_payload(self, payload: bytes | Ros2FramePair) -> None:
         with self._lock:
             self.received += 1
             if self._payload is not None:
@@ -77,7 +84,7 @@ class LatestFrame:
             self._payload = payload
         self._arrived.set()
 
-    def take(self, timeout: float) -> bytes | None:
+    def take(self, timeout: float) -> bytes | Ros2FramePair | None:
         if not self._arrived.wait(timeout):
             return None
         with self._lock:
@@ -131,6 +138,7 @@ class Daemon:
         self._frame_started: float | None = None  # monotonic time the frame now in the stages arrived there
         self._frame_in_progress: int | None = None
         self._last_answered: float | None = None
+        self._ros2_frames = 0  # frame ids of ROS 2 input, which has none of its own
         self.stalled = False
 
     @classmethod
@@ -257,9 +265,18 @@ class Daemon:
             name: self._session.declare_publisher(getattr(config.keys, name), encoding=json_encoding)
             for name in ("grasps", "executions", "status", "errors")
         }
-        self._ros2 = Ros2GraspPublisher(self._session, config.ros2) if config.ros2.enabled else None
+        # For the life of the session: lists this daemon in `grasp-daemon status` (withdrawn only on stop).
+        self._announcement = self._session.liveliness().declare_token(announcement_key(config.name, config.keys.status))
+        # Kept: dropping the node would undeclare its liveliness tokens.
+        self._ros2_node = ros2_node = (Ros2Node(self._session, config.ros2.domain_id, config.name)
+                                       if config.ros2.enabled or config.input == "ros2" else None)
+        self._ros2 = Ros2GraspPublisher(self._session, config.ros2, ros2_node) if config.ros2.enabled else None
         self._declare_token()
-        self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
+        if config.input == "ros2":
+            self._camera = Ros2CameraInput(self._session, ros2_node, config.ros2.domain_id, config.ros2_input,
+                                           self.inbox.offer_payload)
+        else:
+            self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
 
     def _declare_token(self) -> None:
         if self._session is not None and self._token is None:
@@ -286,10 +303,14 @@ class Daemon:
 
     # --- processing ------------------------------------------------------------------------
 
-    def _handle(self, payload: bytes) -> None:
+    def _handle(self, payload: bytes | Ros2FramePair) -> None:
         try:
             config = self.resolved.config
-            frame = decode_frame(payload, config.min_valid_depth, config.max_frame_pixels)
+            if isinstance(payload, Ros2FramePair):
+                self._ros2_frames += 1
+                frame = payload.to_frame(self._ros2_frames - 1, config.min_valid_depth, config.max_frame_pixels)
+            else:
+                frame = decode_frame(payload, config.min_valid_depth, config.max_frame_pixels)
         except FrameError as exc:
             self._report("bad_frame", exc.frame_id, None, exc.problem)
             return
@@ -301,7 +322,10 @@ class Daemon:
             return
         self._publishers["grasps"].put(perceived.message.model_dump_json())
         if self._ros2 is not None:
-            self._ros2.publish(perceived.message)
+            try:
+                self._ros2.publish(perceived.message)
+            except StampError as exc:  # the JSON message is out; ROS 2 cannot carry this stamp
+                self._report("stage_failed", frame.frame_id, "ros2 output", str(exc))
         try:
             result = self.pipeline.execute(perceived)
         except StageFailure as exc:

@@ -73,7 +73,7 @@ def _frame_id_of(header_bytes: bytes) -> int | None:
     return None
 
 
-def _describe_validation(error: ValidationError) -> str:
+def describe_validation(error: ValidationError) -> str:
     problems = []
     for item in error.errors():
         field = ".".join(str(part) for part in item["loc"]) or "header"
@@ -120,7 +120,7 @@ def decode_header(payload: bytes, max_frame_pixels: int = DEFAULT_MAX_FRAME_PIXE
     try:
         header = FrameHeader.model_validate_json(text, strict=True)
     except ValidationError as exc:
-        raise FrameError(_describe_validation(exc), _frame_id_of(header_bytes)) from None
+        raise FrameError(describe_validation(exc), _frame_id_of(header_bytes)) from None
     pixels = header.width * header.height
     if pixels > max_frame_pixels:
         raise FrameError(
@@ -153,7 +153,14 @@ def decode_frame(
     if header.color_encoding == "bgr8":
         color = color[:, :, ::-1]
     raw_depth = np.frombuffer(payload, DEPTH_DTYPES[header.depth_encoding], header.width * header.height, color_end)
-    raw_depth = raw_depth.reshape(header.height, header.width)
+    return frame_from_images(header, color, raw_depth.reshape(header.height, header.width), min_valid_depth)
+
+
+def frame_from_images(header: FrameHeader, color_rgb: np.ndarray, raw_depth: np.ndarray,
+                      min_valid_depth: float = DEFAULT_MIN_VALID_DEPTH) -> Frame:
+    """The checked Frame of decoded images: ``color_rgb`` (H, W, 3) uint8 in RGB order, ``raw_depth``
+    (H, W) as the header's depth encoding has it (uint16 mm or float32 m, native byte order).
+    Every frame source ends here, so all frames meet the same depth rules."""
     if header.depth_encoding == "16UC1":
         depth = raw_depth.astype(np.float32) * np.float32(0.001)
         not_finite = 0
@@ -170,4 +177,4 @@ def decode_frame(
             f"({not_finite} NaN/inf, {depth.size - valid - not_finite} zero); need {min_valid_depth:.0%}",
             header.frame_id,
         )
-    return Frame(header=header, color=np.ascontiguousarray(color), depth=depth)
+    return Frame(header=header, color=np.ascontiguousarray(color_rgb), depth=depth)

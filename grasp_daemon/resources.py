@@ -1,7 +1,7 @@
 """Files shipped beside the code: the default configs and the JSON schemas of the messages.
 
-A checkout keeps them in ``config/`` and ``docs/schemas/``; a built wheel carries the same
-files as ``grasp_daemon/data/config`` and ``grasp_daemon/data/schemas`` (pyproject's
+A checkout keeps them in ``config/``, ``docs/schemas/`` and ``ros2/grasp_daemon_msgs/msg/``; a built wheel carries the same
+files as ``grasp_daemon/data/config``, ``.../schemas`` and ``.../ros2_msgs`` (pyproject's
 package-dir maps them), so there is one copy of each and both a wheel and a checkout
 (or editable install) find theirs here.
 """
@@ -24,6 +24,11 @@ def config_dir() -> Path:
 
 def schema_dir() -> Path:
     return _shipped("schemas", "docs/schemas")
+
+
+def ros2_msg_dir() -> Path:
+    """The .msg files of the grasp_daemon_msgs ROS 2 package (ros2/grasp_daemon_msgs/msg in a checkout)."""
+    return _shipped("ros2_msgs", "ros2/grasp_daemon_msgs/msg")
 
 
 def default_config_path() -> Path:

@@ -2,27 +2,29 @@
 
 With ``ros2.enabled`` the daemon also publishes, for every processed frame,
 
+* ``grasp_daemon_msgs/msg/GraspArray`` on ``ros2.grasps_topic``: every grasp with width, score,
+  detector and segment, best first (ros2_messages.py; the package is in ros2/grasp_daemon_msgs);
 * ``geometry_msgs/msg/PoseArray`` on ``ros2.poses_topic``: all poses, best first;
 * ``geometry_msgs/msg/PoseStamped`` on ``ros2.best_topic``: the best pose (nothing when none).
 
 rmw_zenoh (ROS 2 Jazzy) carries a topic on the key
 ``<domain_id>/<topic without leading slash>/<DDS type name>/<RIHS01 type hash>`` with a CDR
 payload and a mandatory 33-byte attachment (sequence number, source timestamp, publisher
-GID); a sample without it is dropped.  The CDR is written here by hand (two fixed message
-types do not justify a serialisation library at run time); tests check it against rosbags.
-The daemon does not declare rmw_zenoh's graph liveliness tokens, so ROS 2 tools do not list
-the topics: name the type explicitly (see docs/ros2.md).
+GID); a sample without it is dropped.  The node and its publishers are announced with
+rmw_zenoh's liveliness tokens (ros2_discovery.py), so ``ros2 topic list/info/echo`` see them.
+The two geometry_msgs types are written by hand (tests check them against rosbags).
 """
 
 from __future__ import annotations
 
-import os
 import struct
 import time
 
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from grasp_daemon.ros2_discovery import Ros2Node
+from grasp_daemon.ros2_messages import GRASP_ARRAY_TYPE, GraspMessageEncoder, message_type, ros_time
 from grasp_daemon.types import GraspMessage, GraspPose
 
 POSE_ARRAY = ("geometry_msgs::msg::dds_::PoseArray_", "RIHS01_af0cc36d190e104d546d168d6b39df04fa4b4ccecf59cb4c9ed328d3d5004aa0")
@@ -35,11 +37,12 @@ class Ros2Settings(BaseModel):
 
     enabled: bool = False
     domain_id: int = Field(default=0, ge=0, le=232, description="ROS_DOMAIN_ID")
-    poses_topic: str = "/grasp_daemon/grasp_poses"
-    best_topic: str = "/grasp_daemon/best_grasp"
+    grasps_topic: str = Field(default="/grasp_daemon/grasps", description="grasp_daemon_msgs/msg/GraspArray")
+    poses_topic: str = Field(default="/grasp_daemon/grasp_poses", description="geometry_msgs/msg/PoseArray")
+    best_topic: str = Field(default="/grasp_daemon/best_grasp", description="geometry_msgs/msg/PoseStamped")
     frame_id: str = Field(default="base_link", description="header.frame_id: the robot base frame of the poses")
 
-    @field_validator("poses_topic", "best_topic")
+    @field_validator("grasps_topic", "poses_topic", "best_topic")
     @classmethod
     def _topic(cls, value: str) -> str:
         if not value.startswith("/") or value.endswith("/") or "//" in value or " " in value:
@@ -71,7 +74,7 @@ class _CdrWriter:
         self._body += encoded
 
     def header(self, stamp_ns: int, frame_id: str) -> None:
-        self.pack("iI", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        self.pack("iI", *ros_time(stamp_ns))  # refuses stamps past 2038 instead of wrapping
         self.string(frame_id)
 
     def pose(self, pose: GraspPose) -> None:
@@ -105,9 +108,11 @@ def rmw_attachment(sequence: int, source_time_ns: int, gid: bytes) -> bytes:
 
 
 class _Ros2Topic:
-    def __init__(self, session: zenoh.Session, key: str):
-        self.publisher = session.declare_publisher(key)
-        self.gid = os.urandom(16)  # a publisher's identity for rmw_zenoh
+    """One announced publisher: its token (whose GID the attachment carries) and sequence numbers."""
+
+    def __init__(self, session: zenoh.Session, node: Ros2Node, domain_id: int, topic: str, msg_type: tuple[str, str]):
+        self.publisher = session.declare_publisher(topic_key(domain_id, topic, msg_type))
+        self.gid = node.announce_publisher(topic, msg_type)
         self.sequence = 0
 
     def put(self, payload: bytes) -> None:
@@ -116,15 +121,21 @@ class _Ros2Topic:
 
 
 class Ros2GraspPublisher:
-    """Publishes each GraspMessage as a PoseArray and its best pose as a PoseStamped."""
+    """Publishes each GraspMessage as a GraspArray and a PoseArray, and its best pose as a PoseStamped."""
 
-    def __init__(self, session: zenoh.Session, settings: Ros2Settings):
+    def __init__(self, session: zenoh.Session, settings: Ros2Settings, node: Ros2Node):
         self.settings = settings
-        self._poses = _Ros2Topic(session, topic_key(settings.domain_id, settings.poses_topic, POSE_ARRAY))
-        self._best = _Ros2Topic(session, topic_key(settings.domain_id, settings.best_topic, POSE_STAMPED))
+        domain = settings.domain_id
+        self._encoder = GraspMessageEncoder(settings.frame_id)
+        self._grasps = _Ros2Topic(session, node, domain, settings.grasps_topic, message_type(GRASP_ARRAY_TYPE))
+        self._poses = _Ros2Topic(session, node, domain, settings.poses_topic, POSE_ARRAY)
+        self._best = _Ros2Topic(session, node, domain, settings.best_topic, POSE_STAMPED)
 
     def publish(self, message: GraspMessage) -> None:
+        """Raises StampError (nothing sent) when the stamp does not fit builtin_interfaces/Time."""
         frame_id = self.settings.frame_id
+        grasps = self._encoder.grasp_array(message)  # checks the stamp before anything goes out
+        self._grasps.put(grasps)
         self._poses.put(pose_array_cdr(message.stamp_ns, frame_id, message.poses))
         if message.poses:
             self._best.put(pose_stamped_cdr(message.stamp_ns, frame_id, message.poses[0]))

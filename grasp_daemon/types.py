@@ -95,6 +95,25 @@ class SceneDescription(_Wire):
     objects: list[SceneObject] = Field(default_factory=list)
 
 
+def check_camera_to_base(value: list[list[float]]) -> list[list[float]]:
+    """A 4x4 rigid transform (rotation, no reflection, metres), or ValueError saying what is wrong."""
+    if len(value) != 4 or any(len(row) != 4 for row in value):
+        raise ValueError("camera_to_base must be 4x4")
+    _finite([v for row in value for v in row], "camera_to_base")
+    matrix = np.asarray(value)
+    if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-6):
+        raise ValueError("camera_to_base last row must be [0, 0, 0, 1]")
+    rotation = matrix[:3, :3]
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3):
+        raise ValueError("camera_to_base rotation part is not orthonormal")
+    if np.linalg.det(rotation) < 0:
+        # The classic OpenGL-vs-OpenCV slip (one axis flipped): a mirrored world, wrong poses.
+        raise ValueError("camera_to_base rotation is a reflection (determinant -1), not a rotation")
+    if np.linalg.norm(matrix[:3, 3]) > MAX_TRANSLATION_M:
+        raise ValueError(f"camera_to_base translation is more than {MAX_TRANSLATION_M:g} m from the base (metres expected)")
+    return value
+
+
 class FrameHeader(_Wire):
     """The JSON header at the front of every frame sample (docs/protocol.md)."""
 
@@ -115,21 +134,7 @@ class FrameHeader(_Wire):
     @field_validator("camera_to_base")
     @classmethod
     def _check_transform(cls, value: list[list[float]]) -> list[list[float]]:
-        if len(value) != 4 or any(len(row) != 4 for row in value):
-            raise ValueError("camera_to_base must be 4x4")
-        _finite([v for row in value for v in row], "camera_to_base")
-        matrix = np.asarray(value)
-        if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-6):
-            raise ValueError("camera_to_base last row must be [0, 0, 0, 1]")
-        rotation = matrix[:3, :3]
-        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-3):
-            raise ValueError("camera_to_base rotation part is not orthonormal")
-        if np.linalg.det(rotation) < 0:
-            # The classic OpenGL-vs-OpenCV slip (one axis flipped): a mirrored world, wrong poses.
-            raise ValueError("camera_to_base rotation is a reflection (determinant -1), not a rotation")
-        if np.linalg.norm(matrix[:3, 3]) > MAX_TRANSLATION_M:
-            raise ValueError(f"camera_to_base translation is more than {MAX_TRANSLATION_M:g} m from the base (metres expected)")
-        return value
+        return check_camera_to_base(value)
 
     @model_validator(mode="after")
     def _check_principal_point(self) -> "FrameHeader":

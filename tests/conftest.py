@@ -75,8 +75,9 @@ class RunningDaemon:
         self.status = Collector(self.session, keys.status)
         self.executions = Collector(self.session, keys.executions)
         self.publisher = declare_frame_publisher(self.session, keys.frames)
-        # Frames put before the daemon's subscriber is matched would be lost.
-        assert wait_for_subscriber(self.publisher, 10, threading.Event()), "daemon never became reachable"
+        # Frames put before the daemon's subscriber is matched would be lost (a ROS 2 input daemon has none).
+        if daemon.resolved.config.input == "native":
+            assert wait_for_subscriber(self.publisher, 10, threading.Event()), "daemon never became reachable"
         self._wait_for_our_subscribers()
 
     def _wait_for_our_subscribers(self) -> None:

@@ -1,0 +1,3 @@
+# Every grasp grasp-daemon published for one camera frame, best first (empty when none).
+std_msgs/Header header
+Grasp[] grasps
