@@ -145,11 +145,12 @@ class Ros2FramePair:
         return frame_from_images(header, color, depth, min_valid_depth)
 
 
-class Ros2CameraInput:
-    """Subscribes to the camera topics on a session and hands each stamp-matched pair to ``deliver``."""
+class FramePairer:
+    """Pairs color and depth images by stamp (the latest CameraInfo goes with each pair).
 
-    def __init__(self, session: zenoh.Session, node: Ros2Node, domain_id: int, settings: Ros2InputSettings,
-                 deliver: Callable[[Ros2FramePair], None]):
+    Called from Zenoh's thread: it only reads stamps and swaps references."""
+
+    def __init__(self, settings: Ros2InputSettings, deliver: Callable[[Ros2FramePair], None]):
         self.settings = settings
         self._deliver = deliver
         self._lock = threading.Lock()
@@ -157,19 +158,11 @@ class Ros2CameraInput:
         self._info: bytes | None = None
         self._paired = 0
         self._tolerance_ns = int(settings.stamp_tolerance_s * 1e9)
-        topics = {"color": (settings.color_topic, IMAGE_TYPE), "depth": (settings.depth_topic, IMAGE_TYPE),
-                  "info": (settings.info_topic, CAMERA_INFO_TYPE)}
-        self._subscribers = []
-        for role, (topic, ros_type) in topics.items():
-            node.announce_subscription(topic, message_type(ros_type))
-            handler = self._on_info if role == "info" else (lambda sample, role=role: self._on_image(role, sample))
-            self._subscribers.append(session.declare_subscriber(subscription_key(domain_id, topic, ros_type), handler))
 
-    def _on_info(self, sample: zenoh.Sample) -> None:
-        self._info = sample.payload.to_bytes()
+    def on_info(self, payload: bytes) -> None:
+        self._info = payload
 
-    def _on_image(self, role: str, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
+    def on_image(self, role: str, payload: bytes) -> None:
         stamp = _stamp_ns(payload)
         other = "depth" if role == "color" else "color"
         with self._lock:
@@ -195,6 +188,24 @@ class Ros2CameraInput:
         for _ in range(best + 1):
             pending.popleft()
         return payload
+
+
+class Ros2CameraInput:
+    """Subscribes to the camera topics on a session and hands each stamp-matched pair to ``deliver``."""
+
+    def __init__(self, session: zenoh.Session, node: Ros2Node, domain_id: int, settings: Ros2InputSettings,
+                 deliver: Callable[[Ros2FramePair], None]):
+        self.pairer = FramePairer(settings, deliver)
+        topics = {"color": (settings.color_topic, IMAGE_TYPE), "depth": (settings.depth_topic, IMAGE_TYPE),
+                  "info": (settings.info_topic, CAMERA_INFO_TYPE)}
+        self._subscribers = []
+        for role, (topic, ros_type) in topics.items():
+            node.announce_subscription(topic, message_type(ros_type))
+            if role == "info":
+                handler = lambda sample: self.pairer.on_info(sample.payload.to_bytes())  # noqa: E731
+            else:
+                handler = lambda sample, role=role: self.pairer.on_image(role, sample.payload.to_bytes())  # noqa: E731
+            self._subscribers.append(session.declare_subscriber(subscription_key(domain_id, topic, ros_type), handler))
 
     def close(self) -> None:
         for subscriber in self._subscribers:
