@@ -22,9 +22,23 @@ def ros2_input_daemon(start_daemon, **ros2_input):
                                                      **ros2_input})
     camera = FakeRos2Camera(running.session)
     camera.wait_matched()
-    camera.send(render(frame_id=0, background=True))
-    assert running.grasps.next(where=lambda m: m["frame_id"] == 0)["poses"] == []
+    # Like a driver's stream, the empty table is sent until answered: the first samples after the
+    # subscriptions match can be lost, or the CameraInfo can come after the images.
+    background = render(frame_id=0, background=True)
+    for _ in range(10):
+        camera.send(background)
+        try:
+            assert answer(running, background, timeout=1)["poses"] == []
+            break
+        except AssertionError:
+            continue
+    running.errors.drain()
     return running, camera
+
+
+def answer(running, frame, timeout: float = 10) -> dict:
+    """The grasp message of the frame (ROS 2 frames are known by their stamp, the daemon numbers them)."""
+    return running.grasps.next(timeout, where=lambda m: m["stamp_ns"] == frame.header.stamp_ns)
 
 
 def positions(message: dict) -> list[list[float]]:
@@ -35,15 +49,16 @@ def test_ros2_camera_frames_give_the_same_poses_as_native_frames(start_daemon):
     running, camera = ros2_input_daemon(start_daemon)
     plain = render(SCENE, frame_id=1)
     camera.send(plain)  # bgr8 colour, 16UC1 depth, no padding
-    first = running.grasps.next(where=lambda m: m["frame_id"] == 1)
-    assert len(first["poses"]) == 2 and first["stamp_ns"] == plain.header.stamp_ns
+    first = answer(running, plain)
+    assert len(first["poses"]) == 2
     # The same scene with padded rows, big-endian depth and rgb8 colour: the same poses.
     camera.send(render(SCENE, frame_id=2), color_encoding="rgb8", pad_bytes=6, bigendian=True)
-    second = running.grasps.next(where=lambda m: m["frame_id"] == 2)
+    second = answer(running, render(frame_id=2))
     np.testing.assert_allclose(positions(second), positions(first), atol=1e-9)
     # 32FC1 metres, depth stamped 3 ms after colour (within the 10 ms tolerance).
     camera.send(render(SCENE, frame_id=3), depth_encoding="32FC1", depth_stamp_offset_ns=3_000_000)
-    third = running.grasps.next(where=lambda m: m["frame_id"] == 3)
+    third = answer(running, render(frame_id=3))
+    assert third["frame_id"] == first["frame_id"] + 2  # the daemon numbers the ROS 2 frames it answers
     np.testing.assert_allclose(positions(third), positions(first), atol=1e-6)
     assert running.errors.drain() == []
 
@@ -55,19 +70,21 @@ def test_a_wrong_encoding_is_a_bad_frame_naming_the_topic_and_field_and_the_daem
     camera.put("depth", image_cdr(frame.header.stamp_ns, np.round(frame.depth * 1000).astype(np.uint16), "16UC1"))
     camera.put("color", image_cdr(frame.header.stamp_ns, frame.color[:, :, 0].copy(), "mono8"))
     error = running.errors.next()
-    assert error["kind"] == "bad_frame" and error["frame_id"] == 1
+    assert error["kind"] == "bad_frame"
     assert error["message"] == f"{TOPICS['color']}: encoding 'mono8' is not supported (expected rgb8 or bgr8)"
     camera.send(render(SCENE, frame_id=2))
-    assert len(running.grasps.next(where=lambda m: m["frame_id"] == 2)["poses"]) == 2
+    answered = answer(running, render(frame_id=2))
+    assert len(answered["poses"]) == 2 and answered["frame_id"] == error["frame_id"] + 1
 
 
 def test_images_further_apart_than_the_tolerance_are_not_paired(start_daemon):
     running, camera = ros2_input_daemon(start_daemon, stamp_tolerance_s=0.002)
     camera.send(render(SCENE, frame_id=1), depth_stamp_offset_ns=5_000_000)
     camera.send(render(SCENE, frame_id=2), depth_stamp_offset_ns=1_000_000)
-    message = running.grasps.next(where=lambda m: m["frame_id"] >= 1)
-    # Only the second pair was within 2 ms; it is the daemon's second ROS 2 frame after the background.
-    assert message["frame_id"] == 1 and message["stamp_ns"] == render(frame_id=2).header.stamp_ns
+    message = running.grasps.next(where=lambda m: m["stamp_ns"] != render(frame_id=0).header.stamp_ns)
+    # Only the second pair was within 2 ms: the first colour image found no depth partner.
+    assert message["stamp_ns"] == render(frame_id=2).header.stamp_ns
+    assert running.errors.drain() == [] and running.grasps.drain() == []
 
 
 def test_the_daemon_announces_its_camera_subscriptions(start_daemon):
