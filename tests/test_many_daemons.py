@@ -94,3 +94,24 @@ def test_two_daemons_on_one_router_each_answer_only_their_camera_and_status_list
 def test_status_says_so_when_no_daemon_runs(router):
     result = CliRunner().invoke(main, ["status", "--connect", router, "--wait", "0.5"])
     assert (result.exit_code, result.output) == (0, "no daemon found\n")
+
+
+@pytest.mark.parametrize("name, problem", [
+    ("cam-left", "name: Value error, 'cam-left' is not a valid name: letters, digits and _, not starting with a digit"),
+    ("1cam", "name: Value error, '1cam' is not a valid name"),
+])
+def test_a_name_that_cannot_be_a_ros_node_or_key_chunk_is_refused(tmp_path, name, problem):
+    from grasp_daemon.config import ConfigError, load_config
+
+    path = write_config(tmp_path / "bad.yaml", "tcp/127.0.0.1:7447", name=name, keys=PER_CAMERA_KEYS)
+    with pytest.raises(ConfigError) as caught:
+        load_config(path)
+    assert str(caught.value).startswith(f"{path}: {problem}")
+
+
+def test_configs_without_name_keep_their_keys(tmp_path):
+    from grasp_daemon.config import load_config
+
+    config = load_config(write_config(tmp_path / "plain.yaml", "tcp/127.0.0.1:7447"))
+    assert (config.name, config.keys.frames, config.keys.status, config.ros2.grasps_topic) == (
+        "grasp_daemon", "camera/rgbd", "grasp_daemon/status", "/grasp_daemon/grasps")

@@ -147,3 +147,16 @@ def test_a_pair_without_camera_info_or_with_garbage_is_a_frame_error():
     converted = Ros2FramePair(settings, color, depth, camera_info_cdr(0, frame)).to_frame(5, 0.05, 1 << 21)
     assert converted.header.intrinsics == frame.header.intrinsics and converted.frame_id == 5
     np.testing.assert_allclose(converted.depth, frame.depth, atol=1e-6)
+
+
+def test_ros2_input_without_camera_to_base_is_refused_by_name(tmp_path):
+    from conftest import write_config
+    from grasp_daemon.config import ConfigError, load_config
+
+    path = write_config(tmp_path / "c.yaml", "tcp/127.0.0.1:7447", input="ros2")
+    with pytest.raises(ConfigError, match=r"input: ros2 needs ros2_input.camera_to_base"):
+        load_config(path)
+    mirrored = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 1], [0, 0, 0, 1]]
+    path = write_config(tmp_path / "m.yaml", "tcp/127.0.0.1:7447", input="ros2", ros2_input={"camera_to_base": mirrored})
+    with pytest.raises(ConfigError, match=r"ros2_input.camera_to_base: Value error, camera_to_base rotation is a reflection"):
+        load_config(path)
