@@ -142,13 +142,15 @@ def _expected_wheel_path(path: Path) -> str | None:
         return f"grasp_daemon/data/config/{rest.as_posix()}"
     if relative.parts[:2] == ("docs", "schemas") and path.suffix == ".json":
         return f"grasp_daemon/data/schemas/{Path(*relative.parts[2:]).as_posix()}"
+    if relative.parts[:3] == ("ros2", "grasp_daemon_msgs", "msg") and path.suffix == ".msg":
+        return f"grasp_daemon/data/ros2_msgs/{Path(*relative.parts[3:]).as_posix()}"
     return None
 
 
 def test_wheel_carries_every_module_config_schema_and_model(wheel):
     shipped = set(zipfile.ZipFile(wheel).namelist())
     expected = {}
-    for top in ("grasp_daemon", "plugins", "config", "docs/schemas"):
+    for top in ("grasp_daemon", "plugins", "config", "docs/schemas", "ros2"):
         for path in (REPO / top).rglob("*"):
             if path.is_file() and "__pycache__" not in path.parts and (inside := _expected_wheel_path(path)):
                 expected[inside] = path
@@ -182,6 +184,12 @@ def test_packaged_default_config_and_schemas_are_in_the_installed_package(core_v
     assert "ok (background mog2, segmentation tabletop, detector pca, executor publish)" in checked.stdout
     for checkout_copy in (REPO / "docs" / "schemas").glob("*.json"):
         assert (Path(schemas) / checkout_copy.name).read_text() == checkout_copy.read_text()
+    # The ROS 2 message hashes come from the .msg files the wheel carries.
+    from grasp_daemon.ros2_messages import message_type
+
+    installed_hash = core_venv.python("from grasp_daemon.ros2_messages import message_type; "
+                                      "print(message_type('grasp_daemon_msgs/msg/GraspArray')[1])")
+    assert installed_hash == message_type("grasp_daemon_msgs/msg/GraspArray")[1]
 
 
 SIMULATOR_PARTS = [
