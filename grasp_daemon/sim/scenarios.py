@@ -16,6 +16,8 @@ standing   2 upright generated shapes (cylinders, bottles, boxes 10-20 cm tall,
            3-7 cm across; the SPEC's ``standing:`` part, else ``standing:0-39``)
            among 2 ``sparse`` objects from the rest of the SPEC.
 isolated   1 object as in ``sparse`` (single-object results in the literature).
+sorting    6 objects within 36 x 48 cm, 1 cm apart, for the sorting demo and benchmark
+           on ``class:`` objects (which every scenario drops upright at their own size).
 =========  ==========================================================================
 """
 
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grasp_daemon.sim.classes import is_class_object
 from grasp_daemon.sim.scene import CameraSpec, ObjectSpec, SceneSpec, parse_object_spec
 from grasp_daemon.sim.standing import STANDING_TUNING, is_standing, standing_urdf
 
@@ -58,6 +61,7 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("standing", "2 upright cylinders/bottles/boxes 10-20 cm tall among 2 sparse objects", (4, 4),
                  (0.18, 0.24), standing=2),
         Scenario("isolated", "1 object as in sparse", (1, 1), (0.18, 0.24)),
+        Scenario("sorting", "6 objects 1 cm apart in 36 x 48 cm (upright when they are class objects)", (6, 6), (0.18, 0.24)),
     )
 }
 
@@ -73,6 +77,8 @@ def _physics(rng: np.random.Generator) -> dict:
 def _loose(urdf: str, rng: np.random.Generator) -> ObjectSpec:
     if is_standing(urdf):  # a standing shape stands whatever the scenario
         return ObjectSpec(urdf=urdf, scale=1.0, drop="yaw", **_physics(rng))
+    if is_class_object(urdf):  # upright at its own size, with the mass and inertia of its material
+        return ObjectSpec(urdf=urdf, scale=1.0, drop="yaw", lateral_friction=_physics(rng)["lateral_friction"])
     return ObjectSpec(urdf=urdf, scale=round(float(rng.uniform(*SCALE_RANGE)), 4), drop="random", **_physics(rng))
 
 

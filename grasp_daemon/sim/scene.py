@@ -9,9 +9,11 @@ turned by 90° about z so its 1.0 m side points away from the robot and its
 up (the top box of the URDF is centred at z = 0.6 and 0.05 m thick).
 
 Object SPEC strings (``parse_object_spec``) name pybullet_data URDFs:
-``random:0-399`` (``random_urdfs/NNN/NNN.urdf``), ``random:17``, or paths such
+``random:0-399`` (``random_urdfs/NNN/NNN.urdf``), ``random:17``, generated shapes
+(``standing:0-39``, ``class:cup[:N-M]``: ``grasp_daemon.sim.classes``) or paths such
 as ``objects/mug.urdf``, joined with commas.  Tune and study results only on
-``random:0-399``; every other object is kept for the final evaluation.
+``random:0-399``, ``standing:0-39`` and ``class:NAME:0-39``; every other object is kept
+for the final evaluation.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import pybullet
 import pybullet_data
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from grasp_daemon.sim.classes import is_class_object, object_class, parse_class_part
 from grasp_daemon.sim.client import GRAVITY, PybulletClient
 from grasp_daemon.sim.meshes import collision_vertices, inertia_diagonal, narrowest_width
 from grasp_daemon.sim.standing import STANDING_COUNT, is_standing, standing_kind, standing_urdf
@@ -189,7 +192,8 @@ def _parse_standing_part(part: str) -> list[str]:
 
 
 def parse_object_spec(spec: str) -> list[str]:
-    """The sorted, duplicate-free URDF paths an object SPEC names, e.g. ``random:0-9,random:20,standing:0-39,duck_vhacd.urdf``."""
+    """The sorted, duplicate-free URDF paths an object SPEC names, e.g.
+    ``random:0-9,random:20,standing:0-39,class:cup,class:bowl:0-9,duck_vhacd.urdf``."""
     urdfs: set[str] = set()
     for raw_part in spec.split(","):
         part = raw_part.strip()
@@ -199,6 +203,8 @@ def parse_object_spec(spec: str) -> list[str]:
             urdfs.update(_parse_random_part(part))
         elif part.startswith("standing:"):
             urdfs.update(_parse_standing_part(part))
+        elif part.startswith("class:"):
+            urdfs.update(parse_class_part(part))
         else:
             urdfs.add(_parse_path_part(part))
     return sorted(urdfs)
@@ -220,15 +226,20 @@ def object_label(urdf: str) -> str:
         return f"random_urdfs/{path.stem}"
     if is_standing(urdf):
         return f"standing/{path.stem}"
+    if is_class_object(urdf):
+        return f"class/{path.stem}"
     return path.stem
 
 
 def object_category(urdf: str) -> str:
-    """``random_urdfs``, ``standing/cylinder`` (``bottle``, ``box``), or the file stem of another URDF."""
+    """``random_urdfs``, ``standing/cylinder`` (``bottle``, ``box``), ``class/cup`` (``bowl``, ...),
+    or the file stem of another URDF."""
     if Path(urdf).parent.parent.name == "random_urdfs":
         return "random_urdfs"
     if is_standing(urdf):
         return f"standing/{standing_kind(urdf)}"
+    if is_class_object(urdf):
+        return f"class/{object_class(urdf)}"
     return Path(urdf).stem
 
 
