@@ -19,6 +19,7 @@ keys:
 
 background: mog2
 segmentation: tabletop
+classifier: none        # or shape_context: labels each object (cup, bowl, plate, bottle, box)
 detector: rectangle
 executor: publish
 

@@ -126,6 +126,7 @@ class DaemonConfig(_Section):
     keys: Keys = Keys()
     background: str = "mog2"
     segmentation: str = "tabletop"
+    classifier: str = Field(default="none", description="labels each segment with a class (none: no labels)")
     detector: str = "pca"
     executor: str = "publish"
     params: dict[str, dict[str, dict[str, Any]]] = Field(

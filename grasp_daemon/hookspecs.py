@@ -45,10 +45,15 @@ def grasp_daemon_register_stages() -> list[StageSpec]:
     """Return the stage implementations this plugin offers.
 
     Each :class:`~grasp_daemon.stages.StageSpec` names its stage kind
-    (``background``, ``segmentation``, ``detector`` or ``executor``), the name
+    (``background``, ``segmentation``, ``classifier``, ``detector`` or ``executor``), the name
     the config selects it by, its pydantic parameter model and a factory that
     builds the stage object from validated parameters.  Names must be unique
     per kind across all plugins.
+
+    A ``classifier`` (:class:`~grasp_daemon.stages.Classifier`) runs between the
+    segmentation and the detector: it labels segments with a class and a probability,
+    which the pipeline copies onto every pose of that segment (``GraspPose.object_class``,
+    ``class_probability``).  ``classifier: none`` (the default) labels nothing.
     """
 
 

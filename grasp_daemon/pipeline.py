@@ -1,4 +1,4 @@
-"""One frame through the stages: background → segmentation → detector → safety gate → executor.
+"""One frame through the stages: background → segmentation → classifier → detector → safety gate → executor.
 
 The safety gate (grasp_daemon/safety.py, which applies the grasp filter) is the last step before
 publishing and runs again on whatever is handed to the executor, so no pose reaches either unchecked.
@@ -14,14 +14,15 @@ from grasp_daemon.config import ResolvedConfig
 from grasp_daemon.safety import SafetyGate
 from grasp_daemon.stages import (
     BackgroundModel,
+    Classifier,
     Detector,
     ExecutionInput,
     Executor,
     Segmenter,
 )
-from grasp_daemon.types import DetectionInput, Frame, GraspMessage, PipelineResult
+from grasp_daemon.types import DetectionInput, Frame, GraspMessage, GraspPose, PipelineResult, SegmentClass
 
-TIMED_STAGES = ("background", "segmentation", "detector", "filter", "executor")
+TIMED_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor")
 
 
 class StageFailure(Exception):
@@ -43,14 +44,16 @@ class Pipeline:
     segmenter: Segmenter
     detector: Detector
     executor: Executor
+    classifier: Classifier | None = None  # None: no labels (as ``classifier: none``)
 
     @classmethod
     def build(cls, resolved: ResolvedConfig) -> "Pipeline":
         built = {
             kind: resolved.stages[kind].spec.factory(resolved.stage_params[kind])
-            for kind in ("background", "segmentation", "detector", "executor")
+            for kind in ("background", "segmentation", "classifier", "detector", "executor")
         }
-        return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"])
+        return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"],
+                   built["classifier"])
 
     @property
     def gate(self) -> SafetyGate:
@@ -78,10 +81,12 @@ class Pipeline:
             foreground = self.background.apply(seen)
         with _Timed("segmentation", frame, latency):
             segmentation = self.segmenter.segment(seen, foreground)
+        with _Timed("classifier", frame, latency):
+            classes = self.classifier.classify(seen, segmentation) if self.classifier is not None else ()
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(DetectionInput(seen, foreground, segmentation, config.gripper.limits()))
         with _Timed("filter", frame, latency):
-            kept, filtered_out = self.gate.admit(proposed)
+            kept, filtered_out = self.gate.admit(with_classes(proposed, classes))
             # Scores are finite once through the gate, so the sort is total and the cut keeps the best.
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())
@@ -93,7 +98,7 @@ class Pipeline:
             filtered_out=filtered_out,
             latency_ms={name: round(value, 3) for name, value in latency.items()},
         )
-        return PipelineResult(frame=frame, segmentation=segmentation, message=message)
+        return PipelineResult(frame=frame, segmentation=segmentation, message=message, classes=tuple(classes))
 
     def execute(self, perceived: PipelineResult) -> PipelineResult:
         """Hand the published poses to the executor; returns the result with its executions."""
@@ -110,6 +115,18 @@ class Pipeline:
                 )
             )
         return replace(perceived, executions=tuple(executions), executor_ms=latency["executor"])
+
+
+def with_classes(poses: list[GraspPose], classes: tuple[SegmentClass, ...] | list[SegmentClass]) -> list[GraspPose]:
+    """The poses, each with its segment's class and probability (unchanged when the segment has none)."""
+    by_segment = {label.segment_id: label for label in classes}
+    if not by_segment:
+        return list(poses)
+    return [
+        pose.model_copy(update={"object_class": label.object_class, "class_probability": float(label.probability)})
+        if (label := by_segment.get(pose.segment_id)) is not None else pose
+        for pose in poses
+    ]
 
 
 def without_ground_truth(frame: Frame) -> Frame:

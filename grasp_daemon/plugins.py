@@ -20,6 +20,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "grasp_daemon_plugins.segmentation_tabletop",
     "grasp_daemon_plugins.segmentation_convexity",
     "grasp_daemon_plugins.segmentation_kmeans",
+    "grasp_daemon_plugins.classifier_none",
+    "grasp_daemon_plugins.shape_context",
     "grasp_daemon_plugins.detector_pca",
     "grasp_daemon_plugins.detector_blind",
     "grasp_daemon_plugins.haf",

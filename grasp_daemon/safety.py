@@ -124,9 +124,13 @@ class SafetyGate:
             segment_id = _integer(fields["segment_id"])
             detector = fields["detector"]
             extras = fields.get("extras", {})
+            object_class = fields.get("object_class")
+            class_probability = fields.get("class_probability")
+            if class_probability is not None:
+                class_probability = _number(class_probability)
         except KeyError:
             raise _Refused("malformed") from None
-        if not isinstance(detector, str) or not isinstance(extras, dict):
+        if not isinstance(detector, str) or not isinstance(extras, dict) or not isinstance(object_class, (str, type(None))):
             raise _Refused("malformed")
         try:  # extras go out as JSON: NaN would become null, objects would not serialise at all
             extras = json.loads(json.dumps(extras, allow_nan=False))
@@ -142,6 +146,7 @@ class SafetyGate:
             return GraspPose.from_axes(
                 position, axes[:, 2], axes[:, 0], width=width, score=score, detector=detector,
                 frame_id=frame_id, stamp_ns=stamp_ns, segment_id=segment_id, extras=extras,
+                object_class=object_class, class_probability=class_probability,
             )
         except (ValidationError, ValueError):  # e.g. a negative width or frame id
             raise _Refused("malformed") from None

@@ -1,4 +1,4 @@
-"""What a stage is: the four stage interfaces and the description a plugin registers.
+"""What a stage is: the five stage interfaces and the description a plugin registers.
 
 A plugin registers :class:`StageSpec` objects through the
 ``grasp_daemon_register_stages`` hook (``grasp_daemon/hookspecs.py``).  The
@@ -23,12 +23,13 @@ from grasp_daemon.types import (
     Frame,
     GraspPose,
     Segment,
+    SegmentClass,
     Segmentation,
     TablePlane,
 )
 
-StageKind = Literal["background", "segmentation", "detector", "executor"]
-STAGE_KINDS: tuple[StageKind, ...] = ("background", "segmentation", "detector", "executor")
+StageKind = Literal["background", "segmentation", "classifier", "detector", "executor"]
+STAGE_KINDS: tuple[StageKind, ...] = ("background", "segmentation", "classifier", "detector", "executor")
 
 
 class StageParams(BaseModel):
@@ -49,6 +50,14 @@ class Segmenter(abc.ABC):
 
     @abc.abstractmethod
     def segment(self, frame: Frame, foreground: ForegroundMask) -> Segmentation: ...
+
+
+class Classifier(abc.ABC):
+    """Says what each segment is: a class name and its probability.  Optional (``classifier: none``)."""
+
+    @abc.abstractmethod
+    def classify(self, frame: Frame, segmentation: Segmentation) -> tuple[SegmentClass, ...]:
+        """One :class:`~grasp_daemon.types.SegmentClass` per segment it could label (it may skip some)."""
 
 
 class Detector(abc.ABC):
@@ -85,5 +94,5 @@ class StageSpec:
     kind: StageKind
     name: str
     params: type[StageParams]
-    factory: Callable[[StageParams], BackgroundModel | Segmenter | Detector | Executor]
+    factory: Callable[[StageParams], BackgroundModel | Segmenter | Classifier | Detector | Executor]
     summary: str = ""

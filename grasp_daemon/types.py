@@ -244,6 +244,15 @@ class Segmentation:
     organized: OrganizedCloud | None = None  # every pixel's point and normal, when the segmenter made them
 
 
+@dataclass(frozen=True)
+class SegmentClass:
+    """What the classifier stage says a segment is."""
+
+    segment_id: int
+    object_class: str
+    probability: float  # of that class, in [0, 1]
+
+
 @dataclass(frozen=True, eq=False)
 class DetectionInput:
     """Everything a detector may use.  Image-space detectors read ``frame``,
@@ -297,6 +306,12 @@ class GraspPose(_Strict):
     stamp_ns: int = Field(ge=0, le=INT64_MAX, description="that frame's timestamp")
     segment_id: int = Field(description="segment the grasp belongs to, -1 if none")
     extras: dict[str, Any] = Field(default_factory=dict, description="detector-specific details")
+    object_class: str | None = Field(
+        default=None, description="what the classifier stage says the pose's segment is (null: no classifier, or no label)"
+    )
+    class_probability: float | None = Field(
+        default=None, ge=0, le=1, allow_inf_nan=False, description="the classifier's probability of object_class"
+    )
 
     @field_validator("position")
     @classmethod
@@ -392,6 +407,11 @@ class ExecutionResult(_Strict):
         description="the described world as the gripper left it (a lifted object taken away, pushed or "
         "toppled ones where they came to rest, ones knocked off the table gone); None for a segments world",
     )
+    placed_in: str | None = Field(
+        default=None,
+        description="the bin the lifted object was carried to and landed in (executor bins configured and one takes the "
+        "pose's object_class); null: no bins, no bin for that class, or it came to rest outside the bin",
+    )
 
 
 class StageLatency(_Strict):
@@ -444,3 +464,4 @@ class PipelineResult:
     message: GraspMessage
     executions: tuple[ExecutionResult, ...] = field(default=())
     executor_ms: float | None = None  # set once the executor has run
+    classes: tuple[SegmentClass, ...] = field(default=())  # the classifier stage's labels

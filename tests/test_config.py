@@ -32,7 +32,7 @@ def variant(tmp_path: Path, edit) -> Path:
 def test_default_config_selects_the_builtin_stages(registry):
     resolved = load_and_resolve(DEFAULT_CONFIG, registry)
     assert {kind: stage.spec.name for kind, stage in resolved.stages.items()} == {
-        "background": "mog2", "segmentation": "tabletop", "detector": "pca", "executor": "publish",
+        "background": "mog2", "segmentation": "tabletop", "classifier": "none", "detector": "pca", "executor": "publish",
     }
 
 

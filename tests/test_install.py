@@ -179,7 +179,7 @@ def test_packaged_default_config_and_schemas_are_in_the_installed_package(core_v
     assert config.startswith(site) and schemas.startswith(site), (site, config, schemas)
     checked = core_venv.run("grasp-daemon", "check-config", config)
     assert checked.returncode == 0, checked.stderr
-    assert "ok (background mog2, segmentation tabletop, detector pca, executor publish)" in checked.stdout
+    assert "ok (background mog2, segmentation tabletop, classifier none, detector pca, executor publish)" in checked.stdout
     for checkout_copy in (REPO / "docs" / "schemas").glob("*.json"):
         assert (Path(schemas) / checkout_copy.name).read_text() == checkout_copy.read_text()
 

@@ -1,0 +1,34 @@
+"""A segment's outline: its largest outer contour (OpenCV), resampled to equally spaced points."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+MIN_CONTOUR_POINTS = 8  # fewer contour pixels than this is no shape
+
+
+def outline_points(mask: np.ndarray, count: int = 64) -> np.ndarray | None:
+    """(count, 2) float points (u, v) along the mask's largest outer contour, equally spaced by arc
+    length; None when the mask holds no contour of at least ``MIN_CONTOUR_POINTS`` pixels."""
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if len(rows) == 0:
+        return None
+    # Only the bounding box (padded by 1 px so the contour closes): a whole-frame search costs ~10x more.
+    top, left = max(rows[0] - 1, 0), max(cols[0] - 1, 0)
+    crop = np.ascontiguousarray(mask[top:rows[-1] + 2, left:cols[-1] + 2], dtype=np.uint8)
+    contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    contour = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64) + (left, top)
+    if len(contour) < MIN_CONTOUR_POINTS:
+        return None
+    return resample_closed(contour, count)
+
+
+def resample_closed(points: np.ndarray, count: int) -> np.ndarray:
+    """``count`` points equally spaced by arc length along the closed polyline ``points``."""
+    closed = np.vstack([points, points[:1]])
+    lengths = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    at = np.linspace(0.0, lengths[-1], count, endpoint=False)
+    return np.column_stack([np.interp(at, lengths, closed[:, 0]), np.interp(at, lengths, closed[:, 1])])
