@@ -9,8 +9,12 @@ CORE_STAMP := $(CORE_VENV)/.installed
 
 .PHONY: demo test test-core setup system-deps clean
 
+# The sorting demo (a mixed table of cups, bowls, plates, bottles and boxes cleared into bins):
+# change this one line to DEMO_CONFIG ?= config/sorting.yaml (or run make demo DEMO_CONFIG=config/sorting.yaml).
+DEMO_CONFIG ?= config/default.yaml
+
 demo: $(STAMP)
-	$(VENV)/bin/grasp-daemon demo
+	$(VENV)/bin/grasp-daemon demo --config $(DEMO_CONFIG)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest

@@ -36,6 +36,7 @@ from grasp_daemon.pipeline import Pipeline
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
+from grasp_daemon.sim.classes import object_class
 from grasp_daemon.sim.scenarios import SCENARIOS, scenario_scene_spec
 from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, parse_object_spec
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, StageLatency
@@ -108,6 +109,12 @@ class BenchmarkReport(BaseModel):
     workers: int
     wall_time_s: float
     cpu_time_s: float  # all processes
+    # With executor bins (config/sorting.yaml): lifted objects of a known class that landed in the bin
+    # taking that class, over lifted objects of a known class.  None without bins.
+    sorting_accuracy: float | None = None
+    sorting_ci95: tuple[float, float] | None = None
+    sorted_right: int | None = None
+    sorted_lifted: int | None = None
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -136,6 +143,8 @@ class ObjectOutcome:
     attempts: int = 0
     first_attempt: str | None = None  # "lifted" or the failure reason; None: never attempted
     fate: str = "on_table"  # lifted | knocked_off_table | taken_by_another_grasp | on_table
+    object_class: str | None = None  # its true class (class objects and the mug), for sorting accuracy
+    placed_in: str | None = None  # the bin it landed in when lifted (executor bins)
 
 
 @dataclass
@@ -197,6 +206,8 @@ def record_attempt(objects: dict[str, ObjectOutcome], target: str, result: Execu
     """
     aimed_at = objects[target]
     aimed_at.attempts += 1
+    if result.success and result.object_name in objects:
+        objects[result.object_name].placed_in = result.placed_in
     if result.success and result.object_name == target:
         reason = "lifted"
         aimed_at.fate = "lifted"
@@ -221,7 +232,7 @@ def clear_table(job: SceneJob) -> SceneOutcome:
     frame_id = 0
     with TabletopScene(spec) as scene:
         outcome = SceneOutcome(job.scene_seed, {
-            name: ObjectOutcome(name, object_category(obj.urdf))
+            name: ObjectOutcome(name, object_category(obj.urdf), object_class=object_class(obj.urdf))
             for name, obj in zip(scene.object_names, scene.scene_description().objects)
         })
         objects = outcome.objects
@@ -351,6 +362,7 @@ class Benchmark:
             if (values := latency.get(name)) and (summary := StageLatency.of(values))
         }
         objects_total = len(placed)
+        sorting = sorting_figures(placed, self._bin_of_class())
         peak = max([o.peak_rss_mb for o in outcomes] + [resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024])
         return BenchmarkReport(
             detector=self.config.detector,
@@ -385,7 +397,24 @@ class Benchmark:
             workers=self.workers,
             wall_time_s=round(wall_s, 2),
             cpu_time_s=round(cpu_s, 2),
+            **sorting,
         )
+
+    def _bin_of_class(self) -> dict[str, str]:
+        """Class -> the name of the bin taking it, from the executor's params (empty without bins)."""
+        params = resolve(self.config, registered_stages(make_plugin_manager()), self.source).stage_params["executor"]
+        return {name: bin_spec.name for bin_spec in getattr(params, "bins", ()) for name in bin_spec.classes}
+
+
+def sorting_figures(placed: list[tuple[int, ObjectOutcome]], bin_of_class: dict[str, str]) -> dict:
+    """Sorting accuracy (lifted objects in their class's bin / lifted objects of a known class) and its
+    Wilson interval; empty without bins."""
+    if not bin_of_class:
+        return {}
+    lifted = [obj for _, obj in placed if obj.fate == "lifted" and obj.object_class is not None]
+    right = sum(obj.placed_in is not None and obj.placed_in == bin_of_class.get(obj.object_class) for obj in lifted)
+    return {"sorting_accuracy": _rate(right, len(lifted)), "sorting_ci95": wilson_interval(right, len(lifted)),
+            "sorted_right": right, "sorted_lifted": len(lifted)}
 
 
 def _rate(count: int, total: int) -> float:

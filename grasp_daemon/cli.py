@@ -222,17 +222,26 @@ def replay(config_path, connect, listen, path, rate, loops) -> None:
 @click.option("--config", "config_path", default=DEFAULT_CONFIG, show_default=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--frames", default=20, show_default=True, type=click.IntRange(1), help="most object frames to publish")
 @click.option("--num-objects", default=5, show_default=True, type=click.IntRange(1, 10))
-@click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC")
+@click.option("--objects", "object_spec", default=None,
+              help="object SPEC [default: random:0-399; with a sorting config (executor bins): the class objects]")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--executor", default="pybullet", show_default=True, help="executor plugin (publish: only print poses)")
-@click.option("--scenario", default=None, help="a benchmark scenario preset for the table (instead of --num-objects)")
+@click.option("--scenario", default=None,
+              help="a benchmark scenario preset for the table (instead of --num-objects) [sorting config: sorting]")
 @needs_simulator
 def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario) -> None:
-    """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
-    from grasp_daemon.demo import run_demo
+    """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt.
 
-    ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
-                  seed=seed, executor=executor, scenario=scenario)
+    With a config whose pybullet executor has bins (config/sorting.yaml) it sorts a mixed table of
+    class objects into the bins, at 640 x 480 (the classifier's training views)."""
+    from grasp_daemon.config import load_config
+    from grasp_daemon.demo import SORTING_OBJECTS, run_demo, sorts_into_bins
+
+    sorting = sorts_into_bins(load_config(config_path))
+    size = {"width": 640, "height": 480} if sorting else {}
+    ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects,
+                  object_spec=object_spec or (SORTING_OBJECTS if sorting else "random:0-399"),
+                  seed=seed, executor=executor, scenario=scenario or ("sorting" if sorting else None), **size)
     sys.exit(0 if ok else 1)
 
 

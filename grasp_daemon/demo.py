@@ -45,8 +45,16 @@ def format_pose_line(message: GraspMessage) -> list[str]:
     return lines
 
 
+SORTING_OBJECTS = "class:cup,class:bowl,class:plate,class:bottle,class:box"  # tuning indices 0-39
+
+
+def sorts_into_bins(config) -> bool:
+    """Whether a config's pybullet executor has bins (config/sorting.yaml): the demo then sorts a mixed table."""
+    return bool(config.params.get("executor", {}).get("pybullet", {}).get("bins"))
+
+
 def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str, seed: int, executor: str,
-             scenario: str | None = None) -> bool:
+             scenario: str | None = None, width: int = 320, height: int = 240) -> bool:
     """Returns True when frames were processed and poses published.  With an executor that
     moves things (``pybullet``) the camera clears the table: each frame shows the world as the
     last grasp left it (lifted objects gone, pushed or toppled ones where they came to rest)."""
@@ -81,9 +89,11 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
         with lock:
             printed["attempts"] += 1
             printed["lifted"] += result.success
+            label = f" [{result.pose.object_class} {result.pose.class_probability:.2f}]" if result.pose.object_class else ""
+            placed = f", into bin {result.placed_in}" if result.placed_in else ""
             click.echo(
-                f"  attempt {printed['attempts']}: frame {result.pose.frame_id} segment {result.pose.segment_id} -> "
-                f"{result.object_name or 'nothing'}: {'LIFTED' if result.success else 'failed'} ({result.reason}, "
+                f"  attempt {printed['attempts']}: frame {result.pose.frame_id} segment {result.pose.segment_id}{label} -> "
+                f"{result.object_name or 'nothing'}: {'LIFTED' if result.success else 'failed'} ({result.reason}{placed}, "
                 f"{result.wall_time_s * 1000:.0f} ms)"
             )
 
@@ -95,7 +105,7 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
     camera = [
         sys.executable, "-m", "grasp_daemon.cli", "--log-level", "warning", "sim-camera",
         "--config", str(config_path), "--connect", endpoint, "--frames", str(frames),
-        "--objects", object_spec, "--seed", str(seed), "--width", "320", "--height", "240", "--rate", "2",
+        "--objects", object_spec, "--seed", str(seed), "--width", str(width), "--height", str(height), "--rate", "2",
     ]
     camera += ["--num-objects", str(num_objects)] if scenario is None else ["--scenario", scenario]
     if clear:

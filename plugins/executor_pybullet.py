@@ -7,6 +7,10 @@ updated when objects leave it (a lifted object); a segments world is built per
 frame.  Each frame executes the best pose, or up to ``max_attempts_per_frame``
 poses in order, stopping at the first success; every attempt starts from the
 same state of the world, so a failed attempt does not disturb the next.
+
+With ``bins`` (config/sorting.yaml), a lifted object is carried to the bin that takes its pose's
+``object_class`` (the classifier stage's label) and released; ``ExecutionResult.placed_in`` names
+the bin it landed in.  A pose without a class, or of a class no bin takes, is only lifted.
 """
 
 from __future__ import annotations
@@ -14,10 +18,10 @@ from __future__ import annotations
 import logging
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from grasp_daemon.hookspecs import hookimpl
-from grasp_daemon.sim.gripper import GraspSimParams, GraspSimulator, GripperParams, SimulationParams
+from grasp_daemon.sim.gripper import BinSpec, GraspSimParams, GraspSimulator, GripperParams, SimulationParams, check_bins
 from grasp_daemon.stages import ExecutionInput, Executor, StageParams, StageSpec
 from grasp_daemon.types import ExecutionResult
 
@@ -33,9 +37,17 @@ class PybulletParams(StageParams):
     world: Literal["auto", "scene_description", "segments"] = Field(
         default="auto", description="auto: the frame's scene description when it has one, else the segments"
     )
+    bins: tuple[BinSpec, ...] = Field(
+        default=(), description="after a lift the object is carried to the bin taking the pose's object_class and released"
+    )
+
+    @field_validator("bins")
+    @classmethod
+    def _bins(cls, value: tuple[BinSpec, ...]) -> tuple[BinSpec, ...]:
+        return check_bins(value)
 
     def sim_params(self) -> GraspSimParams:
-        return GraspSimParams(gripper=self.gripper, simulation=self.simulation)
+        return GraspSimParams(gripper=self.gripper, simulation=self.simulation, bins=self.bins)
 
 
 class PybulletExecutor(Executor):

@@ -64,7 +64,7 @@ from typing import Literal
 
 import numpy as np
 import pybullet
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy.spatial import ConvexHull, QhullError
 
 from grasp_daemon.geometry import gripper_rotation, perpendicular_basis, quaternion_from_matrix, unit
@@ -109,6 +109,9 @@ _CARRIED_AWAY = (5.0, 5.0, 3.0)  # where a lifted object goes while the rest set
 _AFTER_SETTLE_STEPS = 360  # at most 1.5 s of simulated time for the world to rest after a grasp
 _REST_CHECK_STEPS = 12
 _REST_SPEED = 5e-3  # m/s and rad/s together
+_CARRY_CLEARANCE = 0.03  # m the carried object's bottom keeps above the tallest thing on the table (and bin rims)
+_RELEASE_GAP = 0.02  # m between the carried object's bottom and the bin's rim when it is let go
+_RELEASE_TIME = 0.75  # s of simulated time for a released object to fall in and come to rest
 _DYNAMIC_FILTER = (1, -1)  # Bullet's collision filter group and mask of dynamic bodies (DefaultFilter, AllFilter)
 
 
@@ -167,9 +170,67 @@ class SimulationParams(_Params):
     segment_friction: float = Field(default=1.0, ge=0, description="lateral friction of objects built from segments")
 
 
+class BinSpec(_Params):
+    """A bin beside the table: an open box standing on the table top; objects of its classes go in it."""
+
+    name: str = Field(min_length=1, description="what ExecutionResult.placed_in says")
+    position: tuple[float, float] = Field(description="centre of the bin's floor, base frame x, y, m")
+    size: tuple[float, float, float] = Field(default=(0.2, 0.2, 0.08), description="inside length (x), width (y), wall height, m")
+    classes: tuple[str, ...] = Field(min_length=1, description="object classes (grasp_daemon.sim.classes.OBJECT_CLASSES) it takes")
+
+    @field_validator("size")
+    @classmethod
+    def _positive(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not all(0.02 <= v <= 1.0 for v in value):
+            raise ValueError(f"every size must be within 0.02..1 m, got {value}")
+        return value
+
+    @field_validator("classes")
+    @classmethod
+    def _known(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        from grasp_daemon.sim.classes import OBJECT_CLASSES
+
+        unknown = [name for name in value if name not in OBJECT_CLASSES]
+        if unknown:
+            raise ValueError(f"unknown object class {unknown[0]!r} (classes: {', '.join(OBJECT_CLASSES)})")
+        return value
+
+    def contains(self, position, table_height: float) -> bool:
+        """Whether a point (an object's centre of mass) is inside the bin, below its rim."""
+        x, y, z = position
+        length, width, wall = self.size
+        return bool(abs(x - self.position[0]) <= length / 2 and abs(y - self.position[1]) <= width / 2
+                    and table_height < z <= table_height + wall)
+
+
+def check_bins(bins: tuple[BinSpec, ...]) -> tuple[BinSpec, ...]:
+    """Bins with unique names, each class taken by one bin at most."""
+    seen: dict[str, str] = {}
+    names = [b.name for b in bins]
+    if len(set(names)) != len(names):
+        raise ValueError(f"bin names must be unique, got {names}")
+    for bin_spec in bins:
+        for name in bin_spec.classes:
+            if name in seen:
+                raise ValueError(f"class {name!r} is taken by both bin {seen[name]!r} and bin {bin_spec.name!r}")
+            seen[name] = bin_spec.name
+    return bins
+
+
 class GraspSimParams(_Params):
     gripper: GripperParams = GripperParams()
     simulation: SimulationParams = SimulationParams()
+    bins: tuple[BinSpec, ...] = Field(
+        default=(), description="after a lift, the object goes to the bin that takes the pose's object_class (none: it is only lifted)"
+    )
+
+    @field_validator("bins")
+    @classmethod
+    def _one_bin_per_class(cls, value: tuple[BinSpec, ...]) -> tuple[BinSpec, ...]:
+        return check_bins(value)
+
+    def bin_for(self, object_class: str | None) -> BinSpec | None:
+        return next((b for b in self.bins if object_class in b.classes), None)
 
 
 @dataclass(frozen=True)
@@ -187,6 +248,7 @@ class GraspOutcome:
     final_opening: float | None = None  # distance between the finger pads at the end, m
     detail: str = ""
     world_after: SceneDescription | None = None  # a described world as the grasp left it (see execute)
+    placed_in: str | None = None  # the bin the lifted object landed in (bins configured and one takes its class)
 
     def execution_result(self, pose: GraspPose, executor: str = "pybullet") -> ExecutionResult:
         return ExecutionResult(
@@ -199,6 +261,7 @@ class GraspOutcome:
             wall_time_s=self.wall_time_s,
             executor=executor,
             world_after=self.world_after,
+            placed_in=self.placed_in,
         )
 
 
@@ -236,6 +299,7 @@ class GraspSimulator(PybulletClient):
         self._hand = -1
         self._hold = -1
         self._gear = -1
+        self._bin_ids = []
 
     # -- construction ------------------------------------------------------------------
 
@@ -278,6 +342,7 @@ class GraspSimulator(PybulletClient):
         self._description = None
         self._state_id = -1  # resetSimulation dropped the saved state, the hand and its constraints
         self._hand = self._hold = self._gear = -1
+        self._bin_ids: list[int] = []
 
     def load_scene(self, description: SceneDescription) -> None:
         """The world of a scene description: its table and objects at their poses (ground truth)."""
@@ -399,6 +464,8 @@ class GraspSimulator(PybulletClient):
         self._world = world
         if self._hand < 0:
             self._make_hand()
+        if not self._bin_ids:
+            self._bin_ids = [self._make_bin(bin_spec) for bin_spec in self.params.bins]
         if settle:
             for _ in range(int(round(self.params.simulation.settle_time / self.params.simulation.time_step))):
                 self._call(pybullet.stepSimulation)
@@ -409,6 +476,30 @@ class GraspSimulator(PybulletClient):
             name: np.asarray(self._call(pybullet.getBasePositionAndOrientation, obj.body_id)[0])
             for name, obj in self._objects.items()
         }
+
+    def _make_bin(self, bin_spec: BinSpec) -> int:
+        """A static open box on the table top: a floor and four walls, 1 cm thick."""
+        length, width, wall = bin_spec.size
+        thick = 0.01
+        boxes = [  # (half extents, centre relative to the floor's centre on the table top)
+            ((length / 2 + thick, width / 2 + thick, thick / 2), (0.0, 0.0, thick / 2)),
+            ((thick / 2, width / 2 + thick, wall / 2), (length / 2 + thick / 2, 0.0, wall / 2)),
+            ((thick / 2, width / 2 + thick, wall / 2), (-length / 2 - thick / 2, 0.0, wall / 2)),
+            ((length / 2, thick / 2, wall / 2), (0.0, width / 2 + thick / 2, wall / 2)),
+            ((length / 2, thick / 2, wall / 2), (0.0, -width / 2 - thick / 2, wall / 2)),
+        ]
+        shape = self._call(
+            pybullet.createCollisionShapeArray,
+            [pybullet.GEOM_BOX] * len(boxes),
+            halfExtents=[list(half) for half, _ in boxes],
+            collisionFramePositions=[list(centre) for _, centre in boxes],
+        )
+        return self._call(
+            pybullet.createMultiBody,
+            baseMass=0.0,
+            baseCollisionShapeIndex=shape,
+            basePosition=[bin_spec.position[0], bin_spec.position[1], self._table_height],
+        )
 
     def _make_hand(self) -> None:
         gripper = self.params.gripper
@@ -497,6 +588,10 @@ class GraspSimulator(PybulletClient):
     def table_height(self) -> float:
         return self._table_height
 
+    def object_position(self, name: str) -> np.ndarray:
+        """Where an object's centre of mass is now (after ``execute(report_world=False)``: where the grasp left it)."""
+        return np.asarray(self._call(pybullet.getBasePositionAndOrientation, self._objects[name].body_id)[0])
+
     def start_position(self, name: str) -> np.ndarray:
         """Where an object's centre of mass is in the saved start state."""
         return self._start_positions[name].copy()
@@ -544,6 +639,10 @@ class GraspSimulator(PybulletClient):
         wall_start, cpu_start = time.perf_counter(), time.process_time()
         run = _GraspRun(self, pose)
         reason, name, detail = run.run()
+        placed_in = None
+        if reason == "lifted" and (bin_spec := self.params.bin_for(pose.object_class)) is not None:
+            placed_in, placing = run.place(name, bin_spec)
+            detail += f"; {placing}"
         world_after = None
         if report_world and self._world == "scene_description" and self._description is not None:
             world_after = self._world_after(name if reason == "lifted" else None) if run.steps else self._description
@@ -559,6 +658,7 @@ class GraspSimulator(PybulletClient):
             final_opening=run.final_opening,
             detail=detail,
             world_after=world_after,
+            placed_in=placed_in,
         )
 
     def _world_after(self, lifted: str | None) -> SceneDescription:
@@ -772,6 +872,52 @@ class _GraspRun:
         if len(fingers) < 2:
             return "slipped_during_lift", name, f"held by one finger only, {self.lift_height * 100:.1f} cm up"
         return "slipped_during_lift", name, f"only {self.lift_height * 100:.1f} cm up"
+
+    # placing ---------------------------------------------------------------------------
+
+    def place(self, name: str, bin_spec: BinSpec) -> tuple[str | None, str]:
+        """Carry the lifted object over the bin and let go: (the bin's name if it landed inside, what happened).
+
+        The hand rises until the object's bottom clears the tallest thing on the table, moves across at
+        that height, lowers the object to just above the rim and opens; the object falls in.
+        """
+        motion = self.motion
+        body = self.sim._objects[name].body_id
+        tcp = self.target + np.array([0.0, 0.0, motion.lift_height])
+        bottom = self.call(pybullet.getAABB, body)[0][2]
+        tallest = max([self.call(pybullet.getAABB, obj.body_id)[1][2] for other, obj in self.sim._objects.items() if other != name]
+                      + [self.sim.table_height + bin_spec.size[2]])
+        carry = tcp + np.array([0.0, 0.0, max(0.0, tallest + _CARRY_CLEARANCE - bottom)])
+        over = np.array([bin_spec.position[0], bin_spec.position[1], carry[2]])
+        release = over.copy()
+        release[2] -= max(0.0, (bottom + carry[2] - tcp[2]) - (self.sim.table_height + bin_spec.size[2] + _RELEASE_GAP))
+        for start, end in ((tcp, carry), (carry, over), (over, release)):
+            if not self._move(start, end, name):
+                position = self._position(name)
+                where = "inside" if bin_spec.contains(position, self.sim.table_height) else "outside"
+                return (bin_spec.name if where == "inside" else None), f"dropped while carried to bin {bin_spec.name!r}, {where} it"
+        for link in _FINGER_LINKS:
+            self.call(pybullet.setJointMotorControl2, self.sim._hand, link, pybullet.POSITION_CONTROL,
+                      targetPosition=self.gripper.max_opening / 2, force=self.gripper.closing_force,
+                      maxVelocity=self.gripper.closing_speed)
+        self._step(int(math.ceil(_RELEASE_TIME / motion.time_step)))
+        position = self._position(name)
+        if bin_spec.contains(position, self.sim.table_height):
+            return bin_spec.name, f"released into bin {bin_spec.name!r}"
+        return None, f"released over bin {bin_spec.name!r} but it came to rest outside it at ({position[0]:.2f}, {position[1]:.2f}, {position[2]:.2f})"
+
+    def _move(self, start: np.ndarray, end: np.ndarray, name: str) -> bool:
+        """Move the hand's grasp point from start to end at the lift speed; False if the object is lost on the way."""
+        distance = float(np.linalg.norm(end - start))
+        steps = max(1, int(math.ceil(distance / self.motion.lift_speed / self.motion.time_step)))
+        every = self._check_every()
+        for index in range(1, steps + 1):
+            self._hold_at(start + (end - start) * index / steps)
+            self._step()
+            if index % every == 0 and name not in self._touching():
+                self._step(int(math.ceil(_RELEASE_TIME / self.motion.time_step)))  # let it land where it falls
+                return False
+        return True
 
     def _slipped(self, name: str, start: np.ndarray, when: str) -> tuple[ExecutionReason, str, str]:
         self.final_opening = self._opening_now()

@@ -16,8 +16,9 @@ standing   2 upright generated shapes (cylinders, bottles, boxes 10-20 cm tall,
            3-7 cm across; the SPEC's ``standing:`` part, else ``standing:0-39``)
            among 2 ``sparse`` objects from the rest of the SPEC.
 isolated   1 object as in ``sparse`` (single-object results in the literature).
-sorting    6 objects within 36 x 48 cm, 1 cm apart, for the sorting demo and benchmark
-           on ``class:`` objects (which every scenario drops upright at their own size).
+sorting    6 objects within 36 x 48 cm, 1 cm apart, none replaced for resting wide (a bowl or
+           plate is grasped by its rim), for the sorting demo and benchmark on ``class:``
+           objects (which every scenario drops upright at their own size).
 =========  ==========================================================================
 """
 
@@ -50,6 +51,7 @@ class Scenario:
     clearance: float = 0.01  # m between dropped objects; 0: they may touch
     stack_when_full: bool = False
     standing: int = 0  # of the objects, how many are generated standing shapes
+    replace_wide: bool = True  # replace objects resting wider than the gripper opens (bowls and plates are grasped by the rim)
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -61,7 +63,8 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("standing", "2 upright cylinders/bottles/boxes 10-20 cm tall among 2 sparse objects", (4, 4),
                  (0.18, 0.24), standing=2),
         Scenario("isolated", "1 object as in sparse", (1, 1), (0.18, 0.24)),
-        Scenario("sorting", "6 objects 1 cm apart in 36 x 48 cm (upright when they are class objects)", (6, 6), (0.18, 0.24)),
+        Scenario("sorting", "6 objects 1 cm apart in 36 x 48 cm, none replaced for width (upright when class objects)", (6, 6),
+                 (0.18, 0.24), replace_wide=False),
     )
 }
 
@@ -117,7 +120,7 @@ def scenario_scene_spec(name: str, object_spec: str, scene_seed: int, camera: Ca
         placement_half_extent=scenario.placement_half_extent,
         clearance=scenario.clearance,
         stack_when_full=scenario.stack_when_full,
-        max_rest_width=GRIPPER_OPENING - WIDTH_SPARE,
+        max_rest_width=GRIPPER_OPENING - WIDTH_SPARE if scenario.replace_wide else None,
         camera=camera,
     )
 

@@ -1,0 +1,79 @@
+# grasp-daemon config for sorting a mixed table into bins (issue 13): the shape_context
+# classifier labels each object, the pybullet executor carries every lifted object to the bin
+# of its class.  `make demo DEMO_CONFIG=config/sorting.yaml` runs the sorting demo; everything
+# else is config/default.yaml's.
+
+zenoh:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]   # cameras and consumers connect here
+  connect: []
+  multicast_scouting: false
+
+keys:
+  frames: camera/rgbd
+  grasps: grasp_daemon/grasps
+  executions: grasp_daemon/executions
+  status: grasp_daemon/status
+  errors: grasp_daemon/errors
+  alive: grasp_daemon/alive
+
+background: mog2
+segmentation: tabletop
+classifier: shape_context   # labels each object cup, bowl, plate, bottle or box
+detector: pca
+executor: pybullet
+
+# Parameters per stage kind and plugin; only the selected plugin's are used,
+# every listed one is checked.
+params:
+  background:
+    mog2:
+      dilate_px: 7
+  segmentation:
+    tabletop:
+      zmin: 0.01
+      zmax: 0.5
+      th_points: 50
+  classifier:
+    shape_context:
+      min_probability: 0.0     # segments whose best class is less likely get no label (and no bin)
+  detector:
+    pca:
+      margin: 0.01
+  executor:
+    pybullet:
+      max_attempts_per_frame: 1
+      # Bins stand on the table beside the objects, out of the camera's view (|y| >= 0.4 m);
+      # each takes the classes listed (grasp_daemon.sim.classes.OBJECT_CLASSES), one bin per class.
+      bins:
+        - {name: cups,    position: [0.35, 0.52],  size: [0.2, 0.2, 0.08], classes: [cup]}
+        - {name: bowls,   position: [0.58, 0.52],  size: [0.2, 0.2, 0.08], classes: [bowl]}
+        - {name: plates,  position: [0.81, 0.52],  size: [0.2, 0.2, 0.08], classes: [plate]}
+        - {name: bottles, position: [0.40, -0.52], size: [0.2, 0.2, 0.08], classes: [bottle]}
+        - {name: boxes,   position: [0.65, -0.52], size: [0.2, 0.2, 0.08], classes: [box]}
+
+gripper:                 # detectors and the grasp filter respect these
+  max_opening: 0.08    # m
+  finger_depth: 0.04   # m
+
+# Always applied after the detector: nothing outside this box, wider than
+# gripper.max_opening or tilted more than this from straight down is published.
+grasp_filter:
+  workspace_min: [0.2, -0.5, 0.55]
+  workspace_max: [1.0, 0.5, 1.2]
+  max_approach_angle_deg: 30
+
+# Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
+ros2:
+  enabled: false
+  domain_id: 0
+  poses_topic: /grasp_daemon/grasp_poses    # geometry_msgs/msg/PoseArray, best first
+  best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
+  frame_id: base_link
+
+max_poses: 10
+status_period_s: 1.0
+frame_deadline_s: 2.0      # a frame longer than this in background..filter: stage_timeout, status stalled
+executor_deadline_s: 30.0  # likewise for one executor call (the pybullet executor takes seconds per grasp)
+min_valid_depth: 0.05
+max_frame_pixels: 2097152   # 2 MP (admits 1920x1080); larger frames are refused as bad_frame
