@@ -249,11 +249,11 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario
 @click.option("--detector", default=None, help="detector plugin to benchmark")
 @click.option("--detectors", default=None, help="several, comma-separated (same scenes and seeds for each), e.g. pca,blind")
 @click.option("--scenario", "scenarios", default="sparse", show_default=True,
-              help="scenario preset(s), comma-separated: sparse, clutter, standing, isolated")
+              help="scenario preset(s), comma-separated: sparse, clutter, standing, isolated, sorting")
 @click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help=f"daemon config for the other stages and params (default: {DEFAULT_CONFIG} if present)")
 @click.option("--objects", "object_spec", default="random:0-399", show_default=True,
-              help="object SPEC: random:0-399, standing:0-39, or URDF names (tune only on random:0-399 and standing:0-39)")
+              help="object SPEC: random:0-399, standing:0-39, class:cup (class:NAME[:N-M]), or URDF names (tune only on random:0-399, standing:0-39 and class:NAME:0-39)")
 @click.option("--scenes", default=100, show_default=True, type=click.IntRange(1))
 @click.option("--objects-per-scene", default=None, type=click.IntRange(1, 20), help="override the scenario's count")
 @click.option("--seed", default=0, show_default=True, type=int)

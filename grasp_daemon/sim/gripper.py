@@ -195,12 +195,13 @@ class BinSpec(_Params):
             raise ValueError(f"unknown object class {unknown[0]!r} (classes: {', '.join(OBJECT_CLASSES)})")
         return value
 
-    def contains(self, position, table_height: float) -> bool:
-        """Whether a point (an object's centre of mass) is inside the bin, below its rim."""
-        x, y, z = position
+    def contains(self, centre, bottom: float, table_height: float) -> bool:
+        """Whether an object (its centre of mass, the height of its lowest point) is in the bin: its centre
+        within the walls and above the table, its bottom below the rim (a tall box may stand out of it)."""
+        x, y, z = centre
         length, width, wall = self.size
         return bool(abs(x - self.position[0]) <= length / 2 and abs(y - self.position[1]) <= width / 2
-                    and table_height < z <= table_height + wall)
+                    and z > table_height and bottom < table_height + wall)
 
 
 def check_bins(bins: tuple[BinSpec, ...]) -> tuple[BinSpec, ...]:
@@ -893,8 +894,7 @@ class _GraspRun:
         release[2] -= max(0.0, (bottom + carry[2] - tcp[2]) - (self.sim.table_height + bin_spec.size[2] + _RELEASE_GAP))
         for start, end in ((tcp, carry), (carry, over), (over, release)):
             if not self._move(start, end, name):
-                position = self._position(name)
-                where = "inside" if bin_spec.contains(position, self.sim.table_height) else "outside"
+                where = "inside" if self._in_bin(name, bin_spec) else "outside"
                 return (bin_spec.name if where == "inside" else None), f"dropped while carried to bin {bin_spec.name!r}, {where} it"
         for link in _FINGER_LINKS:
             self.call(pybullet.setJointMotorControl2, self.sim._hand, link, pybullet.POSITION_CONTROL,
@@ -902,9 +902,13 @@ class _GraspRun:
                       maxVelocity=self.gripper.closing_speed)
         self._step(int(math.ceil(_RELEASE_TIME / motion.time_step)))
         position = self._position(name)
-        if bin_spec.contains(position, self.sim.table_height):
+        if self._in_bin(name, bin_spec):
             return bin_spec.name, f"released into bin {bin_spec.name!r}"
         return None, f"released over bin {bin_spec.name!r} but it came to rest outside it at ({position[0]:.2f}, {position[1]:.2f}, {position[2]:.2f})"
+
+    def _in_bin(self, name: str, bin_spec: BinSpec) -> bool:
+        bottom = self.call(pybullet.getAABB, self.sim._objects[name].body_id)[0][2]
+        return bin_spec.contains(self._position(name), bottom, self.sim.table_height)
 
     def _move(self, start: np.ndarray, end: np.ndarray, name: str) -> bool:
         """Move the hand's grasp point from start to end at the lift speed; False if the object is lost on the way."""
