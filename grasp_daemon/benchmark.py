@@ -41,7 +41,7 @@ from grasp_daemon.sim.scenarios import SCENARIOS, scenario_scene_spec
 from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, parse_object_spec
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, StageLatency
 
-LATENCY_STAGES = ("background", "segmentation", "detector", "filter", "executor", "total")
+LATENCY_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor", "total")
 DEFAULT_SCENES = 100  # a rate over ~300 objects is about ±5 points
 GRASPABLE = "graspable"  # the reference ceiling's name in comparisons
 DOCS_BEGIN, DOCS_END = "<!-- judge:begin -->", "<!-- judge:end -->"
@@ -543,6 +543,9 @@ def format_table(report: BenchmarkReport) -> str:
         ("attempts per lifted", "—" if report.attempts_per_lifted is None else f"{report.attempts_per_lifted:.2f}"),
         ("failures", ", ".join(f"{k} {v}" for k, v in report.failures.items() if v) or "none"),
     ]
+    if report.sorting_accuracy is not None:
+        rows.append(("sorted into right bin", f"{report.sorting_accuracy:.1%}{_interval(report.sorting_ci95)}: "
+                                               f"{report.sorted_right} of {report.sorted_lifted} lifted"))
     rows += [(f"  {name}", f"first {r.first_attempt_success_rate:.1%}, lifted {r.lifted_per_object:.1%}, abstained "
               f"{r.abstention_rate:.1%} of {r.objects}") for name, r in report.by_category.items()]
     rows += [(f"latency {name} ms", f"p50 {s.p50:.1f}  p95 {s.p95:.1f}  max {s.max:.1f}") for name, s in report.latency_ms.items()]

@@ -42,6 +42,7 @@ class SimCameraSummary:
     removed_objects: tuple[str, ...]
     objects_left: tuple[str, ...]
     elapsed_s: float
+    placed: tuple[tuple[str, str], ...] = ()  # (object, bin) of every lifted object the executor put in a bin
 
     def __str__(self) -> str:
         rate = self.frames_published / self.elapsed_s if self.elapsed_s > 0 else 0.0
@@ -51,6 +52,8 @@ class SimCameraSummary:
         )
         if self.removed_objects:
             text += f"; removed {', '.join(self.removed_objects)}"
+        if self.placed:
+            text += f"; into bins: {', '.join(f'{name} -> {bin_name}' for name, bin_name in self.placed)}"
         return text + f"; on the table: {', '.join(self.objects_left) or 'nothing'}"
 
 
@@ -91,6 +94,7 @@ class _ClearingListener:
     def __init__(self) -> None:
         self.removals: queue.SimpleQueue[str] = queue.SimpleQueue()
         self.worlds: queue.SimpleQueue[SceneDescription] = queue.SimpleQueue()
+        self.placed: list[tuple[str, str]] = []  # (object, bin) in the order they went in
         self._answered = threading.Condition()
         self._poses: dict[int, int] = {}  # frame id -> poses published
         self._executed: dict[int, bool] = {}  # frame id -> whether one of its attempts lifted
@@ -111,6 +115,9 @@ class _ClearingListener:
         except ValidationError as exc:
             log.warning("ignoring malformed execution result on %s: %s", sample.key_expr, exc)
             return
+        if result.success and result.object_name and result.placed_in:
+            self.placed.append((result.object_name, result.placed_in))
+            log.info("sim-camera: %s (%s) went into bin %s", result.object_name, result.pose.object_class, result.placed_in)
         if result.world_after is not None:
             self.worlds.put(result.world_after)  # pushed, toppled, lifted, knocked off: the next scene
         elif result.success and result.object_name:
@@ -231,4 +238,5 @@ def run_sim_camera(
             removed_objects=tuple(removed),
             objects_left=scene.object_names,
             elapsed_s=time.monotonic() - started,
+            placed=tuple(clearing.placed) if clearing is not None else (),
         )

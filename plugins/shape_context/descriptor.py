@@ -25,6 +25,13 @@ RADIAL_BINS = 5
 INNER_RADIUS, OUTER_RADIUS = 0.125, 2.0  # of the mean distance between outline points (Belongie et al.)
 
 
+def _radial_edges(radial_bins: int) -> np.ndarray:
+    return np.geomspace(INNER_RADIUS, OUTER_RADIUS, radial_bins + 1)[1:-1]
+
+
+_RADIAL_EDGES = _radial_edges(RADIAL_BINS)
+
+
 def shape_contexts(points: np.ndarray, angular_bins: int = ANGULAR_BINS, radial_bins: int = RADIAL_BINS) -> np.ndarray:
     """(N, angular_bins * radial_bins) histograms of the closed outline ``points`` (N, 2), each summing to 1."""
     count = len(points)
@@ -39,7 +46,7 @@ def shape_contexts(points: np.ndarray, angular_bins: int = ANGULAR_BINS, radial_
     angles = np.mod(np.arctan2(offsets[..., 1], offsets[..., 0]) - heading[:, None], 2 * np.pi)
     angle_bin = np.minimum((angles * (angular_bins / (2 * np.pi))).astype(np.int64), angular_bins - 1)
     # Log-spaced radii; nearer than the inner one counts in the first bin, farther than the outer in the last.
-    edges = np.geomspace(INNER_RADIUS, OUTER_RADIUS, radial_bins + 1)[1:-1]
+    edges = _RADIAL_EDGES if radial_bins == RADIAL_BINS else _radial_edges(radial_bins)
     radial_bin = np.searchsorted(edges, distances / scale)
     bins = angle_bin * radial_bins + radial_bin + (np.arange(count) * angular_bins * radial_bins)[:, None]
     histograms = np.bincount(bins[others], minlength=count * angular_bins * radial_bins).astype(np.float64)

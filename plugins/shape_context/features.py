@@ -10,19 +10,18 @@ from grasp_daemon_plugins.shape_context.descriptor import bag_of_words, shape_co
 from grasp_daemon_plugins.shape_context.outline import outline_points
 
 
-def segment_heights(segment: Segment, table: TablePlane | None) -> np.ndarray:
-    """Heights of the segment's points above the table (above its lowest point when there is no table)."""
-    if table is not None:
-        return table.height_of(segment.points)
-    return segment.points[:, 2] - segment.points[:, 2].min()
+PROFILE_POINTS = 2000
 
 
 def raw_features(segment: Segment, table: TablePlane | None, outline_count: int) -> tuple[np.ndarray, np.ndarray] | None:
     """(shape-context histograms of the outline, depth profile), or None when the segment has no outline."""
-    points = outline_points(segment.mask, outline_count)
+    points = outline_points(segment.mask, outline_count, segment.bbox)
     if points is None or len(segment.points) == 0:
         return None
-    return shape_contexts(points), depth_profile(segment.points, segment_heights(segment, table))
+    # Every k-th point: the profile's shares and percentiles need ~2000, a near object has 20000.
+    cloud = np.ascontiguousarray(segment.points[:: max(1, len(segment.points) // PROFILE_POINTS)])
+    heights = table.height_of(cloud) if table is not None else cloud[:, 2] - cloud[:, 2].min()
+    return shape_contexts(points), depth_profile(cloud, heights)
 
 
 def feature_vector(histograms: np.ndarray, profile: np.ndarray, codebook: np.ndarray, word_width: float,

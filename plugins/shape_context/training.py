@@ -24,7 +24,7 @@ from grasp_daemon_plugins.shape_context.descriptor import ANGULAR_BINS, RADIAL_B
 from grasp_daemon_plugins.shape_context.features import feature_vector, raw_features
 from grasp_daemon_plugins.shape_context.model import FEATURE_GROUPS, ShapeContextModel
 
-VIEWS_VERSION = 1  # bump when how views are rendered or measured changes: cached views go stale
+VIEWS_VERSION = 2  # bump when how views are rendered or measured changes: cached views go stale
 OUTLINE_POINTS = 64
 MIN_PURITY = 0.8  # a segment whose pixels are less than this share one object (merged objects) is skipped
 OBJECTS_PER_SCENE = 6
