@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -162,7 +163,11 @@ def fit(views: Views, settings: TrainSettings) -> tuple[ShapeContextModel, dict]
         {"C": list(settings.C_grid), "gamma": list(settings.gamma_grid)},
         cv=GroupKFold(settings.folds), n_jobs=1,
     )
-    search.fit(z, views.labels, groups=views.objects)
+    with warnings.catch_warnings():
+        # scikit-learn 1.9 deprecates probability=True (removal planned for 1.11); libsvm's Platt
+        # pairs are what the model ships, so keep them while they exist.
+        warnings.filterwarnings("ignore", category=FutureWarning, module="sklearn")
+        search.fit(z, views.labels, groups=views.objects)
     svm = search.best_estimator_
     present = [OBJECT_CLASSES[index] for index in svm.classes_]
     model = ShapeContextModel(
