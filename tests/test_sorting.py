@@ -16,6 +16,7 @@ from grasp_daemon.types import GraspPose
 SORTING_CONFIG = config_dir() / "sorting.yaml"
 
 
+@pytest.mark.sim  # the bins belong to the pybullet executor
 def test_a_bin_naming_an_unknown_class_is_refused_naming_the_field(tmp_path):
     config = yaml.safe_load(SORTING_CONFIG.read_text())
     config["params"]["executor"]["pybullet"]["bins"][1]["classes"] = ["bowl", "mug"]
@@ -28,6 +29,7 @@ def test_a_bin_naming_an_unknown_class_is_refused_naming_the_field(tmp_path):
     assert "unknown object class 'mug'" in message
 
 
+@pytest.mark.sim  # the bins belong to the pybullet executor
 def test_a_class_in_two_bins_is_refused(tmp_path):
     config = yaml.safe_load(SORTING_CONFIG.read_text())
     config["params"]["executor"]["pybullet"]["bins"][0]["classes"] = ["cup", "bowl"]
@@ -37,6 +39,7 @@ def test_a_class_in_two_bins_is_refused(tmp_path):
         load_and_resolve(path, registered_stages(make_plugin_manager()))
 
 
+@pytest.mark.sim  # the bins belong to the pybullet executor
 def test_the_sorting_config_is_valid_and_sorts():
     resolved = load_and_resolve(SORTING_CONFIG, registered_stages(make_plugin_manager()))
     assert resolved.config.classifier == "shape_context"
