@@ -147,9 +147,12 @@ def plugins() -> None:
 @click.option("--background-frames", default=2, show_default=True, type=click.IntRange(0), help="empty-table frames sent first")
 @click.option("--depth-encoding", default="16UC1", show_default=True, type=click.Choice(["16UC1", "32FC1"]))
 @click.option("--clear/--no-clear", default=False, show_default=True, help="remove objects the executor lifted")
+@click.option("--execution-timeout", "execution_timeout_s", default=3.0, show_default=True, type=click.FloatRange(0.1, 600),
+              help="with --clear: seconds to wait for a frame's execution before deciding the executor has nothing left "
+              "to try (carrying to a bin takes longer than a lift)")
 @needs_simulator
 def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scenario, seed, width, height, rate_hz, frames,
-               background_frames, depth_encoding, clear) -> None:
+               background_frames, depth_encoding, clear, execution_timeout_s) -> None:
     """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
     from grasp_daemon.sim.camera import run_sim_camera
     from grasp_daemon.sim.scenarios import scenario_scene_spec
@@ -174,6 +177,7 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scen
         depth_encoding=depth_encoding,
         clear_key=config.keys.executions if clear else None,
         grasps_key=config.keys.grasps,
+        execution_timeout_s=execution_timeout_s,
         progress=sys.stderr.isatty(),
     )
     click.echo(summary, err=True)

@@ -109,7 +109,8 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
     ]
     camera += ["--num-objects", str(num_objects)] if scenario is None else ["--scenario", scenario]
     if clear:
-        camera.append("--clear")
+        # A grasp carried to a bin takes several simulated seconds more than a lift.
+        camera += ["--clear", "--execution-timeout", "20" if sorts_into_bins(config) else "3"]
     started = time.monotonic()
     try:
         subprocess.run(camera, check=True, timeout=600)
