@@ -64,13 +64,35 @@ def test_outline_is_equally_spaced_along_the_contour():
     np.testing.assert_allclose(steps, 2 * math.pi * 100 / 64, rtol=0.1)
 
 
-def test_shipped_model_predicts_in_plain_numpy_with_probabilities():
-    model = load_model()
-    assert set(model.classes) == {"cup", "bowl", "plate", "bottle", "box"}
-    assert model.groups == ("outline", "depth")
-    probabilities = model.predict_proba(np.tile(model.feature_mean, (3, 1)))
-    np.testing.assert_allclose(probabilities.sum(axis=1), 1.0)
+def test_numpy_prediction_matches_libsvm_probabilities_and_the_shipped_model_is_small():
+    import warnings
+
+    from sklearn.svm import SVC
+
+    from grasp_daemon_plugins.shape_context.model import ShapeContextModel
+
+    shipped = load_model()
+    assert set(shipped.classes) == {"cup", "bowl", "plate", "bottle", "box"} and shipped.groups == ("outline", "depth")
     assert DEFAULT_MODEL.stat().st_size < 1_000_000
+    # Five overlapping clusters in the shipped model's feature space: the plain-numpy path must give
+    # libsvm's pairwise-coupled probabilities, not merely the same winner.
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(5), 40)
+    features = rng.normal(size=(200, shipped.feature_count)) * 0.8 + labels[:, None] * 0.3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        svm = SVC(kernel="rbf", C=3.0, gamma=0.05, probability=True, random_state=0).fit(features, labels)
+        expected = svm.predict_proba(features[::7])
+        prob_a, prob_b = svm.probA_, svm.probB_
+    model = ShapeContextModel(
+        classes=shipped.classes, groups=shipped.groups, outline_points=shipped.outline_points, codebook=shipped.codebook,
+        word_width=shipped.word_width, feature_mean=np.zeros(shipped.feature_count), feature_scale=np.ones(shipped.feature_count),
+        support_vectors=svm.support_vectors_, dual_coef=svm.dual_coef_, intercept=svm.intercept_, n_support=svm.n_support_,
+        prob_a=prob_a, prob_b=prob_b, gamma=0.05,
+    )
+    probabilities = model.predict_proba(features[::7])
+    np.testing.assert_allclose(probabilities.sum(axis=1), 1.0)
+    np.testing.assert_allclose(probabilities, expected, atol=0.01)
 
 
 def _copy_model(folder):

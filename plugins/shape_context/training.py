@@ -169,12 +169,15 @@ def fit(views: Views, settings: TrainSettings) -> tuple[ShapeContextModel, dict]
         warnings.filterwarnings("ignore", category=FutureWarning, module="sklearn")
         search.fit(z, views.labels, groups=views.objects)
     svm = search.best_estimator_
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=FutureWarning, module="sklearn")
+        prob_a, prob_b = svm.probA_, svm.probB_
     present = [OBJECT_CLASSES[index] for index in svm.classes_]
     model = ShapeContextModel(
         classes=tuple(present), groups=groups, outline_points=OUTLINE_POINTS, codebook=codebook,
         word_width=word_width, feature_mean=mean, feature_scale=scale, support_vectors=svm.support_vectors_,
         dual_coef=svm.dual_coef_, intercept=svm.intercept_, n_support=svm.n_support_.astype(np.int64),
-        prob_a=svm.probA_, prob_b=svm.probB_, gamma=float(svm.gamma),
+        prob_a=prob_a, prob_b=prob_b, gamma=float(svm.gamma),
     )
     report = {"C": float(svm.C), "gamma": float(svm.gamma), "cv_accuracy": round(float(search.best_score_), 4),
               "support_vectors": int(len(svm.support_vectors_)), "views": len(views),
