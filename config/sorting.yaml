@@ -1,7 +1,8 @@
 # grasp-daemon config for sorting a mixed table into bins (issue 13): the shape_context
-# classifier labels each object, the pybullet executor carries every lifted object to the bin
-# of its class.  `make demo DEMO_CONFIG=config/sorting.yaml` runs the sorting demo; everything
-# else is config/default.yaml's.
+# classifier labels each object, the agile detector grasps (it pinches bowl and plate rims,
+# which pca's across-the-object grasp cannot), and the pybullet executor carries every lifted
+# object to the bin of its class.  `make demo DEMO_CONFIG=config/sorting.yaml` runs the sorting
+# demo; everything else is config/default.yaml's, with config/agile.yaml's detector settings.
 
 zenoh:
   mode: peer
@@ -20,7 +21,7 @@ keys:
 background: mog2
 segmentation: tabletop
 classifier: shape_context   # labels each object cup, bowl, plate, bottle or box
-detector: pca
+detector: agile
 executor: pybullet
 
 # Parameters per stage kind and plugin; only the selected plugin's are used,
@@ -40,6 +41,11 @@ params:
   detector:
     pca:
       margin: 0.01
+    agile:
+      num_samples: 40      # points sampled on the objects
+      num_rotations: 8     # hand orientations about each sample's curvature axis
+      friction_deg: 20     # friction cone of the antipodal test
+      model: default       # the shipped grasp classifier (plugins/agile/models/agile.npz); null: geometric score only
   executor:
     pybullet:
       max_attempts_per_frame: 1
@@ -58,10 +64,11 @@ gripper:                 # detectors and the grasp filter respect these
 
 # Always applied after the detector: nothing outside this box, wider than
 # gripper.max_opening or tilted more than this from straight down is published.
+# 95° as in config/agile.yaml: agile grasps standing bottles from the side.
 grasp_filter:
   workspace_min: [0.2, -0.5, 0.55]
   workspace_max: [1.0, 0.5, 1.2]
-  max_approach_angle_deg: 30
+  max_approach_angle_deg: 95
 
 # Also publish the poses for ROS 2 tools (rmw_zenoh, Jazzy) on this session; see docs/ros2.md.
 ros2:
