@@ -120,3 +120,21 @@ def test_corrupt_or_inconsistent_model_is_refused_naming_file_and_problem(tmp_pa
     wrong_format.with_suffix(".json").write_text(json.dumps({**metadata, "format": "other"}))
     with pytest.raises(ModelError, match="format is 'other'"):
         load_model(wrong_format)
+
+
+def test_a_config_naming_a_corrupt_model_is_refused_naming_the_field(tmp_path):
+    import yaml
+
+    from grasp_daemon.config import ConfigError, load_and_resolve
+    from grasp_daemon.plugins import make_plugin_manager, registered_stages
+    from grasp_daemon.resources import default_config_path
+
+    corrupt = _copy_model(tmp_path / "model")
+    corrupt.write_bytes(b"not a zip")
+    config = yaml.safe_load(default_config_path().read_text())
+    config["classifier"] = "shape_context"
+    config["params"]["classifier"] = {"shape_context": {"model": str(corrupt)}}
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(config))
+    with pytest.raises(ConfigError, match=f"params.classifier.shape_context.model: .*{corrupt}.*not a readable .npz"):
+        load_and_resolve(path, registered_stages(make_plugin_manager()))

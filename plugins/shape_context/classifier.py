@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from grasp_daemon.stages import Classifier, StageParams
 from grasp_daemon.types import Frame, SegmentClass, Segmentation
 from grasp_daemon_plugins.shape_context.features import feature_vector, raw_features
-from grasp_daemon_plugins.shape_context.model import DEFAULT_MODEL, load_model
+from grasp_daemon_plugins.shape_context.model import DEFAULT_MODEL, ModelError, load_model
 
 
 class ShapeContextParams(StageParams):
@@ -18,6 +18,17 @@ class ShapeContextParams(StageParams):
     min_probability: float = Field(
         default=0.0, ge=0, le=1, description="segments whose best class is less likely than this get no label"
     )
+
+    @field_validator("model")
+    @classmethod
+    def _loadable(cls, value: Path) -> Path:
+        # Checked with the config, so a bad file is refused at load or reload naming this field,
+        # not when the pipeline is built.
+        try:
+            load_model(value)
+        except ModelError as exc:
+            raise ValueError(str(exc)) from None
+        return value
 
 
 class ShapeContextClassifier(Classifier):
