@@ -148,9 +148,12 @@ def plugins() -> None:
 @click.option("--background-frames", default=2, show_default=True, type=click.IntRange(0), help="empty-table frames sent first")
 @click.option("--depth-encoding", default="16UC1", show_default=True, type=click.Choice(["16UC1", "32FC1"]))
 @click.option("--clear/--no-clear", default=False, show_default=True, help="remove objects the executor lifted")
+@click.option("--execution-timeout", "execution_timeout_s", default=3.0, show_default=True, type=click.FloatRange(0.1, 600),
+              help="with --clear: seconds to wait for a frame's execution before deciding the executor has nothing left "
+              "to try (carrying to a bin takes longer than a lift)")
 @needs_simulator
 def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scenario, seed, width, height, rate_hz, frames,
-               background_frames, depth_encoding, clear) -> None:
+               background_frames, depth_encoding, clear, execution_timeout_s) -> None:
     """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
     from grasp_daemon.sim.camera import run_sim_camera
     from grasp_daemon.sim.scenarios import scenario_scene_spec
@@ -175,6 +178,7 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scen
         depth_encoding=depth_encoding,
         clear_key=config.keys.executions if clear else None,
         grasps_key=config.keys.grasps,
+        execution_timeout_s=execution_timeout_s,
         progress=sys.stderr.isatty(),
     )
     click.echo(summary, err=True)
@@ -296,17 +300,26 @@ def snapshot(config_path, connect, listen, out, timeout, include_background) -> 
 @click.option("--config", "config_path", default=DEFAULT_CONFIG, show_default=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--frames", default=20, show_default=True, type=click.IntRange(1), help="most object frames to publish")
 @click.option("--num-objects", default=5, show_default=True, type=click.IntRange(1, 10))
-@click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="object SPEC")
+@click.option("--objects", "object_spec", default=None,
+              help="object SPEC [default: random:0-399; with a sorting config (executor bins): the class objects]")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--executor", default="pybullet", show_default=True, help="executor plugin (publish: only print poses)")
-@click.option("--scenario", default=None, help="a benchmark scenario preset for the table (instead of --num-objects)")
+@click.option("--scenario", default=None,
+              help="a benchmark scenario preset for the table (instead of --num-objects) [sorting config: sorting]")
 @needs_simulator
 def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario) -> None:
-    """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt."""
-    from grasp_daemon.demo import run_demo
+    """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt.
 
-    ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects, object_spec=object_spec,
-                  seed=seed, executor=executor, scenario=scenario)
+    With a config whose pybullet executor has bins (config/sorting.yaml) it sorts a mixed table of
+    class objects into the bins, at 640 x 480 (the classifier's training views)."""
+    from grasp_daemon.config import load_config
+    from grasp_daemon.demo import SORTING_OBJECTS, run_demo, sorts_into_bins
+
+    sorting = sorts_into_bins(load_config(config_path))
+    size = {"width": 640, "height": 480} if sorting else {}
+    ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects,
+                  object_spec=object_spec or (SORTING_OBJECTS if sorting else "random:0-399"),
+                  seed=seed, executor=executor, scenario=scenario or ("sorting" if sorting else None), **size)
     sys.exit(0 if ok else 1)
 
 
@@ -314,11 +327,11 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario
 @click.option("--detector", default=None, help="detector plugin to benchmark")
 @click.option("--detectors", default=None, help="several, comma-separated (same scenes and seeds for each), e.g. pca,blind")
 @click.option("--scenario", "scenarios", default="sparse", show_default=True,
-              help="scenario preset(s), comma-separated: sparse, clutter, standing, isolated")
+              help="scenario preset(s), comma-separated: sparse, clutter, standing, isolated, sorting")
 @click.option("--config", "config_path", default=None, type=click.Path(exists=True, dir_okay=False),
               help=f"daemon config for the other stages and params (default: {DEFAULT_CONFIG} if present)")
 @click.option("--objects", "object_spec", default="random:0-399", show_default=True,
-              help="object SPEC: random:0-399, standing:0-39, or URDF names (tune only on random:0-399 and standing:0-39)")
+              help="object SPEC: random:0-399, standing:0-39, class:cup (class:NAME[:N-M]), or URDF names (tune only on random:0-399, standing:0-39 and class:NAME:0-39)")
 @click.option("--scenes", default=100, show_default=True, type=click.IntRange(1))
 @click.option("--objects-per-scene", default=None, type=click.IntRange(1, 20), help="override the scenario's count")
 @click.option("--seed", default=0, show_default=True, type=int)
