@@ -149,3 +149,25 @@ def test_a_tall_standing_box_gets_side_grasps_closing_horizontally_across_it():
         assert abs(pose.closing_axis[2]) < np.sin(np.radians(30))
         assert tall.contains(np.asarray(pose.position)[None], tolerance=0.01)[0]
         assert pose.position[2] > TABLE_HEIGHT + 0.02
+
+
+def test_no_hand_closes_on_two_neighbouring_objects_at_once():
+    # Two thin boxes 2.5 cm apart: the pair (6.5 cm across) fits the 8 cm opening, but a hand
+    # round both lifts either; every hand must hold points of its own object only.
+    left = Box(center_xy=(0.55, -0.0225), size=(0.06, 0.02, 0.05), yaw_deg=0.0)
+    right = Box(center_xy=(0.55, 0.0225), size=(0.06, 0.02, 0.05), yaw_deg=0.0, color=(40, 180, 60))
+    frame, foreground, segmentation = segment_scene([left, right])
+    assert len(segmentation.segments) == 2
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    poses = AgileDetector(PARAMS).detect(inputs)
+    owners = {s.segment_id: box for s in segmentation.segments
+              for box in (left, right) if box.contains(s.points, tolerance=0.003).mean() > 0.5}
+    assert len(owners) == 2 and {pose.segment_id for pose in poses} == set(owners)
+    for pose in poses:
+        other = right if owners[pose.segment_id] is left else left
+        closing, approach = np.asarray(pose.closing_axis), np.asarray(pose.approach)
+        rotation = np.column_stack([closing, np.cross(approach, closing), approach])
+        half = np.array([pose.width / 2, PARAMS.hand_height / 2, PARAMS.hand_depth / 2])
+        grid = np.stack(np.meshgrid(*(np.linspace(-h, h, 7) for h in half)), axis=-1).reshape(-1, 3)
+        between_fingers = np.asarray(pose.position) + (grid - [0, 0, half[2]]) @ rotation.T
+        assert not other.contains(between_fingers).any(), f"a hand on one box closes on the other too: {pose}"

@@ -56,6 +56,7 @@ class AgileDetector(Detector):
                 (frames.normals[index], frames.axes[index], frames.binormals[index]),
                 cloud.points[near],
                 cloud.normals[near],
+                cloud.owners[near],
                 inputs.segmentation.table,
                 camera,
                 inputs.gripper.max_opening,

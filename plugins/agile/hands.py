@@ -75,6 +75,7 @@ def hands_at_sample(
     frame: tuple[np.ndarray, np.ndarray, np.ndarray],
     points: np.ndarray,
     normals: np.ndarray,
+    owners: np.ndarray,
     table: TablePlane | None,
     camera_position: np.ndarray,
     max_opening: float,
@@ -126,7 +127,11 @@ def hands_at_sample(
             & (z[t][None] <= bite[t][:, None])
             & (z[t][None] >= bite[t][:, None] - params.hand_depth)
         )  # (S, K)
-        valid = np.nonzero(any_depth[t] & (regions.sum(axis=1) >= params.min_closing_points))[0]
+        held = regions.sum(axis=1)
+        # A hand closing on two objects lifts either (or both): the region holds this one only.
+        foreign = (regions & ((owners >= 0) & (owners != segment_id))[None]).sum(axis=1)
+        valid = np.nonzero(any_depth[t] & (held >= params.min_closing_points)
+                           & (foreign <= params.max_foreign_fraction * held))[0]
         if len(valid) == 0:
             continue
         s = valid[len(valid) // 2]  # the middle placement, as AGILE

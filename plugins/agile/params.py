@@ -33,6 +33,10 @@ class AgileParams(StageParams):
     num_rotations: int = Field(default=8, ge=1, le=64, description="hand orientations about the curvature axis")
     num_slots: int = Field(default=10, ge=1, le=100, description="finger placements across the closing direction")
     min_closing_points: int = Field(default=10, ge=1, description="points the closing region must hold")
+    max_foreign_fraction: float = Field(
+        default=0.05, ge=0, le=1,
+        description="share of the closing region's points that may lie on another object (a hand closing on two lifts either)",
+    )
     max_approach_up_deg: float = Field(
         default=90.0, ge=0, le=180, description="approaches more than this from straight down are not tried (from below)"
     )

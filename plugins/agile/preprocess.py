@@ -5,12 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from grasp_daemon.types import Segmentation
+from grasp_daemon.types import Segment, Segmentation
 
 from .hidden import hidden_walls
 
 TABLE_SAMPLE_CLEARANCE = 0.006  # m: samples this close to the table plane would be on the table
+NO_OWNER = -1  # a point on no segment (the table, what the segmentation left out)
 
 
 @dataclass(frozen=True)
@@ -19,6 +21,7 @@ class PreparedCloud:
 
     points: np.ndarray  # (N, 3) voxelized scene: table, objects, everything the camera saw nearby
     normals: np.ndarray  # (N, 3) unit, facing the camera
+    owners: np.ndarray  # (N,) segment id of the object each point is on; NO_OWNER for the table and the rest
     samples: np.ndarray  # (S, 3) sample points on the objects
     sample_normals: np.ndarray  # (S, 3)
     sample_segments: np.ndarray  # (S,) segment id of each sample
@@ -41,6 +44,18 @@ def voxelize(points: np.ndarray, normals: np.ndarray, voxel_size: float) -> tupl
     return sums / counts[:, None], normal_sums / np.maximum(lengths, 1e-12)
 
 
+def point_owners(points: np.ndarray, segments: list[Segment], voxel_size: float) -> np.ndarray:
+    """(N,) the segment each voxel point lies on: that of the nearest segment point within a
+    voxel, else NO_OWNER (the table, background)."""
+    segment_points = np.concatenate([s.points for s in segments])
+    segment_ids = np.concatenate([np.full(len(s.points), s.segment_id, dtype=np.int64) for s in segments])
+    distances, nearest = cKDTree(segment_points).query(points, k=1, distance_upper_bound=voxel_size)
+    found = np.isfinite(distances)
+    owners = np.full(len(points), NO_OWNER, dtype=np.int64)
+    owners[found] = segment_ids[nearest[found]]
+    return owners
+
+
 def prepare(
     segmentation: Segmentation, voxel_size: float,
     crop_margin: float,
@@ -55,7 +70,7 @@ def prepare(
     segments = [s for s in segmentation.segments if len(s.points)]
     empty = np.zeros((0, 3))
     if not segments:
-        return PreparedCloud(empty, empty, empty, empty, np.zeros(0, dtype=np.int64))
+        return PreparedCloud(empty, empty, np.zeros(0, dtype=np.int64), empty, empty, np.zeros(0, dtype=np.int64))
     object_points = np.concatenate([s.points for s in segments])
     low = object_points.min(axis=0) - crop_margin
     high = object_points.max(axis=0) + crop_margin
@@ -66,9 +81,13 @@ def prepare(
     points, normals = voxelize(all_points, all_normals, voxel_size)
     # The unseen backs, as walls of zero-normal points (after voxelizing: a wall point must not
     # blur a seen normal, nor be merged away).
-    walls = np.concatenate([hidden_walls(s, segmentation.table, wall_spacing) for s in segments])
+    owners = point_owners(points, segments, voxel_size)
+    walls = [hidden_walls(s, segmentation.table, wall_spacing) for s in segments]
+    wall_owners = [np.full(len(w), s.segment_id, dtype=np.int64) for s, w in zip(segments, walls)]
+    walls = np.concatenate(walls)
     points = np.concatenate([points, walls])
     normals = np.concatenate([normals, np.zeros_like(walls)])
+    owners = np.concatenate([owners, *wall_owners])
 
     table = segmentation.table
     per_segment = []
@@ -90,7 +109,7 @@ def prepare(
         sample_normals.append(seg_normals[chosen])
         sample_segments.append(np.full(count, segment_id, dtype=np.int64))
     if not samples:
-        return PreparedCloud(points, normals, empty, empty, np.zeros(0, dtype=np.int64))
+        return PreparedCloud(points, normals, owners, empty, empty, np.zeros(0, dtype=np.int64))
     return PreparedCloud(
-        points, normals, np.concatenate(samples), np.concatenate(sample_normals), np.concatenate(sample_segments)
+        points, normals, owners, np.concatenate(samples), np.concatenate(sample_normals), np.concatenate(sample_segments)
     )
