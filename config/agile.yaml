@@ -1,6 +1,8 @@
 # grasp-daemon config for the `agile` detector: config/default.yaml with `detector: agile`,
-# its parameters, and a grasp filter that lets side grasps through (agile grasps standing
-# objects from the side).  `grasp-daemon check-config config/agile.yaml` checks it.
+# its parameters, a grasp filter that lets side grasps through (agile grasps standing
+# objects from the side) and the `convexity` segmentation (it separates touching objects,
+# which `tabletop` merges: a hand on a merged pair lifts the wrong one; docs/benchmarks.md,
+# `## agile`).  `grasp-daemon check-config config/agile.yaml` checks it.
 
 zenoh:
   mode: peer
@@ -17,7 +19,7 @@ keys:
   alive: grasp_daemon/alive
 
 background: mog2
-segmentation: tabletop
+segmentation: convexity
 detector: agile
 executor: publish
 
