@@ -1,7 +1,7 @@
 """CPU time of the ``agile`` detector stage per frame, on one core, and where it goes.
 
-Scenes of random_urdfs 000-399 are rendered and segmented first (mog2 + tabletop, not
-timed); then the detector runs on each frame, timed with ``time.process_time`` (CPU
+Scenes of random_urdfs 000-399 are rendered and segmented first (mog2 + ``--segmenter``,
+by default convexity as in config/agile.yaml; not timed); then the detector runs on each frame, timed with ``time.process_time`` (CPU
 time: robust to the other jobs of a shared machine).  The process is pinned to one core.
 
     .venv/bin/python benchmarks/agile_latency.py --scenes 20 --profile
@@ -31,6 +31,7 @@ def main() -> None:
     parser.add_argument("--objects-per-scene", type=int, default=3)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--segmenter", default="convexity", help="segmentation plugin before the detector")
     parser.add_argument("--num-samples", type=int, help="override the detector's num_samples")
     parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
     args = parser.parse_args()
@@ -39,7 +40,7 @@ def main() -> None:
 
     stages = registered_stages(make_plugin_manager())
     background_spec = stages[("background", "mog2")].spec
-    segmenter_spec = stages[("segmentation", "tabletop")].spec
+    segmenter_spec = stages[("segmentation", args.segmenter)].spec
     detector_spec = stages[("detector", "agile")].spec
     segmenter = segmenter_spec.factory(segmenter_spec.params())
     overrides = {} if args.num_samples is None else {"num_samples": args.num_samples}
@@ -68,7 +69,7 @@ def main() -> None:
             profiler.disable()
         detector_ms.append((time.process_time() - started) * 1e3)
         poses.append(len(found))
-    print(f"agile (num_samples {detector_params.num_samples}): {args.scenes} scenes x {args.objects_per_scene} objects, "
+    print(f"agile (num_samples {detector_params.num_samples}, after {args.segmenter}): {args.scenes} scenes x {args.objects_per_scene} objects, "
           f"{args.width}x{args.height}, one core, detector CPU ms p50 {np.percentile(detector_ms, 50):.1f}, "
           f"p95 {np.percentile(detector_ms, 95):.1f}; {np.mean(poses):.1f} poses per frame")
     if args.profile:

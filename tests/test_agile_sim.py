@@ -29,6 +29,7 @@ CYLINDER_URDF = f"""<?xml version="1.0"?>
 </robot>
 """
 SIDE_TILT_DEG = 60  # an approach at least this far from straight down is a side grasp
+LEVEL_CLOSING_DEG = 5  # and one closing within this of horizontal closes across a standing cylinder
 
 
 def frame_of(rendering, frame_id: int, scene: TabletopScene | None, background: bool = False):
@@ -59,7 +60,9 @@ def test_a_side_grasp_on_a_standing_cylinder_lifts_it(standing_cylinder_grasps):
     (cylinder,) = description.objects
     assert cylinder.aabb_max[2] - cylinder.aabb_min[2] == pytest.approx(HEIGHT, abs=0.01)  # it stands
     tilts = [np.degrees(np.arccos(-pose.approach[2])) for pose in perceived.message.poses]
-    side = [pose for pose, tilt in zip(perceived.message.poses, tilts) if tilt >= SIDE_TILT_DEG]
+    # From the side and closing level: such a hand meets the cylinder across its diameter.
+    side = [pose for pose, tilt in zip(perceived.message.poses, tilts)
+            if tilt >= SIDE_TILT_DEG and abs(pose.closing_axis[2]) <= np.sin(np.radians(LEVEL_CLOSING_DEG))]
     assert side, f"no side grasp among approaches tilted {np.round(tilts)} deg"
 
     with GraspSimulator.from_scene_description(description) as simulator:
