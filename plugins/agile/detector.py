@@ -3,7 +3,8 @@
 Samples on the objects, a Darboux frame at each, hands rotated about the curvature
 axis and slid across the closing direction, kept when neither finger nor the palm hits
 any point of the scene (or the table plane) on the way in and the closing region holds
-points; then the antipodal support, handles, a score, and one hand per handle.
+points, of the sample's own object only (a hand round two neighbours lifts either); then
+the antipodal support, handles, a score, and one hand per handle.
 """
 
 from __future__ import annotations
