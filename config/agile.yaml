@@ -1,6 +1,8 @@
 # grasp-daemon config for the `agile` detector: config/default.yaml with `detector: agile`,
-# its parameters, and a grasp filter that lets side grasps through (agile grasps standing
-# objects from the side).  `grasp-daemon check-config config/agile.yaml` checks it.
+# its parameters, a grasp filter that lets side grasps through (agile grasps standing
+# objects from the side) and the `convexity` segmentation (it separates touching objects,
+# which `tabletop` merges: a hand on a merged pair lifts the wrong one; docs/benchmarks.md,
+# `## agile`).  `grasp-daemon check-config config/agile.yaml` checks it.
 
 # This daemon's name: its ROS 2 node name, its line in `grasp-daemon status`, and what
 # {name} in the keys and topics below becomes (one daemon per camera: give each its own).
@@ -21,7 +23,7 @@ keys:
   alive: grasp_daemon/alive
 
 background: mog2
-segmentation: tabletop
+segmentation: convexity
 classifier: none        # or shape_context: labels each object (cup, bowl, plate, bottle, box)
 detector: agile
 executor: publish
