@@ -16,15 +16,19 @@ LEARNED = ("columns_", "scale_min_", "scale_", "support_vectors_", "dual_coef_",
 class HafClassifier:
     """Keeps the ``n_selected`` best HAF columns by F-score plus the ``keep_last`` trailing columns
     (symmetry and unknown-share features), then fits an RBF SVM with C and gamma chosen by
-    stratified cross-validated grid search (average precision: the top of the ranking matters)."""
+    stratified cross-validated grid search (average precision: the top of the ranking matters).
+
+    Of the (C, gamma) within ``score_tolerance`` of the best CV score, the one with the fewest
+    support vectors wins: the detector's time is mostly the kernel against every support vector."""
 
     def __init__(self, n_selected: int = 300, keep_last: int = 0, C_grid=(0.3, 1.0, 3.0, 10.0),
-                 gamma_grid=(0.03, 0.1, 0.3), cv: int = 3, random_state: int = 0):
+                 gamma_grid=(0.03, 0.1, 0.3), cv: int = 3, score_tolerance: float = 0.005, random_state: int = 0):
         self.n_selected = n_selected
         self.keep_last = keep_last
         self.C_grid = C_grid
         self.gamma_grid = gamma_grid
         self.cv = cv
+        self.score_tolerance = score_tolerance
         self.random_state = random_state
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> "HafClassifier":
@@ -57,17 +61,27 @@ class HafClassifier:
             n_jobs=1,
         )
         search.fit(scaled, y)
-        svm = search.best_estimator_
-        self.best_params_ = dict(search.best_params_)
-        self.cv_score_ = float(search.best_score_)
+        svm, self.best_params_, self.cv_score_ = search.best_estimator_, dict(search.best_params_), float(search.best_score_)
+        results = search.cv_results_
+        for k in np.argsort(-results["mean_test_score"]):
+            params, score = results["params"][k], float(results["mean_test_score"][k])
+            if score < search.best_score_ - self.score_tolerance:
+                break
+            if params == search.best_params_:
+                continue
+            rival = SVC(kernel="rbf", class_weight="balanced", **params).fit(scaled, y)
+            if len(rival.support_) < len(svm.support_):
+                svm, self.best_params_, self.cv_score_ = rival, dict(params), score
         self.support_vectors_ = np.asarray(svm.support_vectors_, dtype=np.float64)
         self.dual_coef_ = np.asarray(svm.dual_coef_[0], dtype=np.float64)
         self.intercept_ = float(svm.intercept_[0])
         self.gamma_ = float(svm.gamma)
         # Our numpy decision must be scikit-learn's: check once on the training data.
+        # The float32 kernel errs by ~1e-6 per support vector, weighted by its coefficient (up to C).
         reference = svm.decision_function(scaled[:200])
-        if not np.allclose(self.decision_function(X[:200]), reference, atol=1e-3):
-            raise RuntimeError("numpy SVM decision differs from scikit-learn's")
+        self.decision_error_ = float(np.abs(self.decision_function(X[:200]) - reference).max())
+        if self.decision_error_ > 1e-3 + 1e-5 * float(np.abs(self.dual_coef_).sum()):
+            raise RuntimeError(f"numpy SVM decision differs from scikit-learn's by {self.decision_error_:.2g}")
         return self
 
     def _scale(self, selected: np.ndarray) -> np.ndarray:

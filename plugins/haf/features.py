@@ -16,6 +16,13 @@ linear in the integral image, a whole set of features is one sparse matrix
 * Unknown-share features: the share of hidden cells under each finger slot
   and in the middle (columns run along the closing axis).
 
+Heights are relative (:func:`relative_heights`): the window's heights minus the
+local top at its centre, clipped to a band around it.  The fingers only ever
+reach a few centimetres below the top, so a 20 cm bottle's window looks like a
+6 cm box's with the table far below, and a model trained mostly on low objects
+still recognises the same "top between two free slots" on a tall one (with
+absolute heights its features fell outside everything the SVM had seen).
+
 Window convention: rows ``i-7 .. i+6`` and columns ``j-7 .. j+6`` of a roll
 grid around the candidate cell ``(i, j)``; the fingers close along the columns.
 """
@@ -34,6 +41,7 @@ INTEGRAL = WINDOW + 1
 MAX_REGIONS = 4
 SYMMETRY_TOLERANCE = 1e-6  # m: equal bands differ by rounding, and equal is not higher
 UNKNOWN_BANDS = ((0, 4), (4, 10), (10, 14))  # columns: left finger slot, middle, right finger slot
+CENTRE = slice(HALF_WINDOW - 1, HALF_WINDOW + 2)  # the 3 x 3 cells whose highest is the local top (search._fingers)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +98,13 @@ class FeatureSet:
         unknown = np.asarray(unknown, dtype=np.float64)
         shares = np.column_stack([unknown[:, :, c0:c1].mean(axis=(1, 2)) for c0, c1 in UNKNOWN_BANDS])
         return np.hstack([haf, symmetric, shares])
+
+
+def relative_heights(heights: np.ndarray, below: float, above: float) -> np.ndarray:
+    """Windows (C, 14, 14) minus each one's local top (highest of its centre 3 x 3), clipped to [-below, above] m."""
+    heights = np.asarray(heights, dtype=np.float32)
+    top = heights[:, CENTRE, CENTRE].max(axis=(1, 2))
+    return np.clip(heights - top[:, None, None], -below, above)
 
 
 def integral_windows(heights: np.ndarray) -> np.ndarray:

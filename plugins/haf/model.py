@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from grasp_daemon_plugins.haf.classifier import HafClassifier
-from grasp_daemon_plugins.haf.features import MAX_REGIONS, UNKNOWN_BANDS, FeatureSet
+from grasp_daemon_plugins.haf.features import MAX_REGIONS, UNKNOWN_BANDS, FeatureSet, relative_heights
 
-FORMAT = "grasp-daemon/haf-model/1"
+FORMAT = "grasp-daemon/haf-model/2"  # 2: features of heights relative to the local top (``height_range``)
 DEFAULT_MODEL = Path(__file__).with_name("haf_model.npz")
 
 
@@ -31,24 +31,27 @@ class ModelError(ValueError):
 class HafModel:
     features: FeatureSet
     classifier: HafClassifier
+    height_range: tuple[float, float]  # m below and above the local top the windows are clipped to
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def compact(cls, pool: FeatureSet, classifier: HafClassifier, metadata: dict[str, Any]) -> "HafModel":
+    def compact(cls, pool: FeatureSet, classifier: HafClassifier, height_range: tuple[float, float],
+                metadata: dict[str, Any]) -> "HafModel":
         """Keep only the pool's HAF features the classifier selected; its columns become 0..n-1."""
         chosen = classifier.columns_[classifier.columns_ < pool.haf_count]
         features = pool.subset(chosen)
         arrays = classifier.arrays()
         arrays["columns"] = np.arange(features.count, dtype=np.int64)
-        return cls(features, HafClassifier.from_arrays(arrays), metadata)
+        return cls(features, HafClassifier.from_arrays(arrays), height_range, metadata)
 
     def decision(self, heights: np.ndarray, unknown: np.ndarray) -> np.ndarray:
-        return self.classifier.decision_function(self.features.compute(heights, unknown))
+        return self.classifier.decision_function(self.features.compute(relative_heights(heights, *self.height_range), unknown))
 
     def save(self, path: Path | str) -> tuple[Path, Path]:
         npz_path = Path(path).with_suffix(".npz")
         json_path = npz_path.with_suffix(".json")
-        arrays = {"rectangles": self.features.rectangles, "weights": self.features.weights, "bands": self.features.bands}
+        arrays = {"rectangles": self.features.rectangles, "weights": self.features.weights, "bands": self.features.bands,
+                  "height_range": np.asarray(self.height_range, dtype=np.float64)}
         arrays.update(self.classifier.arrays())
         # The decision runs in float32 anyway; float32 support vectors halve the file.
         arrays["support_vectors"] = arrays["support_vectors"].astype(np.float32)
@@ -61,7 +64,7 @@ class HafModel:
 _ARRAYS = {  # name: (dtype kind, number of dimensions)
     "rectangles": ("i", 3), "weights": ("f", 2), "bands": ("i", 2), "columns": ("i", 1),
     "scale_min": ("f", 1), "scale": ("f", 1), "support_vectors": ("f", 2), "dual_coef": ("f", 1),
-    "intercept": ("f", 1), "gamma": ("f", 1),
+    "intercept": ("f", 1), "gamma": ("f", 1), "height_range": ("f", 1),
 }
 
 
@@ -114,5 +117,7 @@ def _build(arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> HafModel:
         raise ValueError(f"dual_coef has {arrays['dual_coef'].shape[0]} entries for {len(arrays['support_vectors'])} support vectors")
     if arrays["intercept"].shape != (1,) or arrays["gamma"].shape != (1,) or arrays["gamma"][0] <= 0:
         raise ValueError("intercept and gamma must be one number each, gamma > 0")
+    if arrays["height_range"].shape != (2,) or not np.all(arrays["height_range"] > 0):
+        raise ValueError(f"height_range is {arrays['height_range'].tolist()}, expected two positive numbers (m below, above the top)")
     classifier = HafClassifier.from_arrays({name: arrays[name] for name in ("columns", "scale_min", "scale", "support_vectors", "dual_coef", "intercept", "gamma")})
-    return HafModel(features, classifier, metadata)
+    return HafModel(features, classifier, tuple(float(v) for v in arrays["height_range"]), metadata)

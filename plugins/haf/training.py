@@ -1,7 +1,9 @@
 """``grasp-daemon train haf``: physics labels for this detector's own candidates, then the fit.
 
-Data: for each seeded tabletop scene (``random:0-399`` objects only) the camera
-renders the empty table and the scene, the daemon's background and
+Data: for each seeded tabletop scene (the judge's scenario presets in turn,
+``sparse``, ``clutter`` and ``standing``, on the tuning objects ``random:0-399``
+and ``standing:0-39`` only; scene seeds from their own stream, so never one of a
+benchmark's) the camera renders the empty table and the scene, the daemon's background and
 segmentation stages run, and :class:`~grasp_daemon_plugins.haf.search.SegmentSearch`
 enumerates every candidate (approach x roll x centre).  A seeded sample of
 them per segment becomes poses exactly as the detector makes them, and each is
@@ -28,21 +30,24 @@ import click
 import numpy as np
 
 from grasp_daemon_plugins.haf.classifier import HafClassifier
-from grasp_daemon_plugins.haf.features import UNKNOWN_BANDS, FeatureSet, random_features, symmetry_bands
-from grasp_daemon_plugins.haf.grid import tilted_approaches
+from grasp_daemon_plugins.haf.features import UNKNOWN_BANDS, FeatureSet, random_features, relative_heights, symmetry_bands
+from grasp_daemon_plugins.haf.grid import grid_cloud, tilted_approaches
 from grasp_daemon_plugins.haf.model import DEFAULT_MODEL, HafModel
 from grasp_daemon_plugins.haf.search import SearchParams, SegmentSearch
 
 log = logging.getLogger(__name__)
 
 DATA_FORMAT = "grasp-daemon/haf-data/1"
-VERTICAL_SHARE = 0.5  # of the sampled candidates, the rest spread over the tilted approaches
+VERTICAL_SHARE = 0.75  # of the sampled candidates (the default config is vertical only), the rest over the tilted ones
+HEIGHT_RANGE = (0.08, 0.10)  # m below / above the local top: twice the finger depth below, a hand's height above
+SCENE_STREAM = 0x484146  # "HAF": training scenes come from SeedSequence([seed, SCENE_STREAM]), never a benchmark's
 
 
 @dataclass(frozen=True)
 class DataSpec:
-    objects: str = "random:0-399"
-    scenes: int = 80
+    objects: str = "random:0-399,standing:0-39"
+    scenarios: str = "sparse,clutter,standing"  # taken in turn; "" for the old 3 random objects per scene
+    scenes: int = 120
     objects_per_scene: int = 3
     candidates_per_segment: int = 16
     seed: int = 0
@@ -58,6 +63,7 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
     from grasp_daemon.protocol import decode_frame
     from grasp_daemon.sim.camera import frame_payload
     from grasp_daemon.sim.gripper import GraspSimulator
+    from grasp_daemon.sim.scenarios import scenario_scene_spec
     from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
     from grasp_daemon.types import GraspPose
     from grasp_daemon_plugins.background_mog2 import Mog2Background, Mog2Params
@@ -69,19 +75,24 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
     approaches = tilted_approaches(spec.tilt_deg, spec.tilted_approaches)
     search_params = SearchParams()
     rows: dict[str, list] = {key: [] for key in ("heights", "unknown", "success", "approach", "roll")}
-    scene_spec = SceneSpec.from_object_spec(spec.objects, spec.objects_per_scene, scene_seed,
-                                            camera=CameraSpec(width=spec.width, height=spec.height))
+    camera = CameraSpec(width=spec.width, height=spec.height)
+    scenarios = [name for name in spec.scenarios.split(",") if name]
+    if scenarios:
+        scene_spec = scenario_scene_spec(scenarios[number % len(scenarios)], spec.objects, scene_seed, camera)
+    else:
+        scene_spec = SceneSpec.from_object_spec(spec.objects, spec.objects_per_scene, scene_seed, camera=camera)
     with TabletopScene(scene_spec) as scene:
         background = Mog2Background(Mog2Params())
         segmenter = TabletopSegmenter(TabletopParams())
         background.apply(decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None)))
         frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, None))
         segmentation = segmenter.segment(frame, background.apply(frame))
+        surroundings = grid_cloud(segmentation, search_params.cell)  # what the detector bins its grids from
         with GraspSimulator.from_scene_description(scene.scene_description()) as simulator:
             for segment in segmentation.segments:
                 if len(segment.points) < 20:
                     continue
-                search = SegmentSearch(segment, segmentation.scene.points, segmentation.table, approaches, search_params)
+                search = SegmentSearch(segment, surroundings, segmentation.table, approaches, search_params)
                 candidates = search.candidates(gripper)
                 if len(candidates) == 0:
                     continue
@@ -96,7 +107,7 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
                     pose = GraspPose.from_axes(geometry.position, geometry.approach, geometry.closing_axis,
                                                width=geometry.width, score=0.0, detector="haf", frame_id=1,
                                                stamp_ns=0, segment_id=segment.segment_id)
-                    outcome = simulator.execute(pose)
+                    outcome = simulator.execute(pose, report_world=False)  # only the label matters
                     for key, value in (("heights", candidates.heights[index]), ("unknown", candidates.unknown[index]),
                                        ("success", outcome.success), ("approach", candidates.approach[index]),
                                        ("roll", candidates.roll[index])):
@@ -114,23 +125,41 @@ def scene_data(number: int, scene_seed: int, spec: DataSpec) -> dict[str, np.nda
 
 def _scene_job(job: tuple[int, int, DataSpec, str]) -> tuple[int, int, int]:
     number, scene_seed, spec, out = job
+    path = Path(out) / f"scene_{number:04d}.npz"
+    if path.is_file():  # labelled by an interrupted run of the same spec: resume after it
+        with np.load(path, allow_pickle=False) as archive:
+            return number, len(archive["success"]), int(archive["success"].sum())
     try:
         arrays = scene_data(number, scene_seed, spec)
     except Exception as exc:  # name the scene across the process boundary
         raise RuntimeError(f"scene {number} (seed {scene_seed}) failed: {type(exc).__name__}: {exc}") from exc
-    np.savez_compressed(Path(out) / f"scene_{number:04d}.npz", **arrays)
+    scratch = path.with_suffix(".part.npz")  # a scene file is whole or absent, even if the run is killed
+    np.savez_compressed(scratch, **arrays)
+    scratch.replace(path)
     return number, len(arrays["success"]), int(arrays["success"].sum())
+
+
+def training_scene_seeds(seed: int, scenes: int) -> list[int]:
+    """Per-scene seeds of the training data: a stream of their own, so no benchmark scene is trained on."""
+    return [int(child.generate_state(1)[0]) for child in np.random.SeedSequence([seed, SCENE_STREAM]).spawn(scenes)]
 
 
 def generate_data(spec: DataSpec, out: Path, workers: int = 1, progress: bool = True) -> dict:
     from tqdm import tqdm
 
-    from grasp_daemon.benchmark import scene_seeds
+    from grasp_daemon.sim.scenarios import SCENARIOS
     from grasp_daemon.sim.scene import parse_object_spec
 
     parse_object_spec(spec.objects)
+    for name in filter(None, spec.scenarios.split(",")):
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}: choose from {', '.join(SCENARIOS)}")
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(n, s, spec, str(out)) for n, s in enumerate(scene_seeds(spec.seed, spec.scenes))]
+    started_spec = out / "spec.json"  # what the scene files of an interrupted run were labelled with
+    if started_spec.is_file() and json.loads(started_spec.read_text()) != spec.__dict__:
+        raise ValueError(f"{out}: holds scenes of another data spec ({started_spec}); use an empty folder")
+    started_spec.write_text(json.dumps(spec.__dict__, indent=2) + "\n")
+    jobs = [(n, s, spec, str(out)) for n, s in enumerate(training_scene_seeds(spec.seed, spec.scenes))]
     started = time.perf_counter()
     grasps = lifted = 0
     with tqdm(total=len(jobs), unit="scene", desc="haf data", disable=not progress) as bar:
@@ -185,7 +214,7 @@ def fit(data: dict, seed: int, pool_size: int, selected: int) -> tuple[HafModel,
     rectangles, weights = random_features(pool_size, rng)
     pool = FeatureSet.of(rectangles, weights, symmetry_bands())
     started = time.process_time()
-    X = pool_features(pool, data["heights"], data["unknown"])
+    X = pool_features(pool, relative_heights(data["heights"], *HEIGHT_RANGE), data["unknown"])
     y = data["success"].astype(int)
     classifier = HafClassifier(n_selected=selected, keep_last=len(pool.bands) + len(UNKNOWN_BANDS), random_state=seed)
     classifier.fit(X, y)
@@ -193,10 +222,12 @@ def fit(data: dict, seed: int, pool_size: int, selected: int) -> tuple[HafModel,
         "samples": int(len(y)), "positives": int(y.sum()), "pool": pool_size, "selected": selected,
         "best_params": classifier.best_params_, "cv_average_precision": round(classifier.cv_score_, 4),
         "train_accuracy": round(classifier.score(X, y), 4), "support_vectors": int(len(classifier.support_vectors_)),
+        "float32_decision_error": round(classifier.decision_error_, 6),
         "fit_cpu_s": round(time.process_time() - started, 1), "seed": seed,
         "training_data": data["index"].get("spec", {}),
     }
-    return HafModel.compact(pool, classifier, report), report
+    report["height_range"] = list(HEIGHT_RANGE)
+    return HafModel.compact(pool, classifier, HEIGHT_RANGE, report), report
 
 
 def add_train_command(train_group) -> None:
@@ -207,20 +238,24 @@ def add_train_command(train_group) -> None:
                   help="model to write (NAME.npz and NAME.json)")
     @click.option("--scenes", default=DataSpec.scenes, show_default=True, type=click.IntRange(1, 9999))
     @click.option("--objects", "object_spec", default=DataSpec.objects, show_default=True,
-                  help="tuning objects only: random:0-399 or your own shapes")
+                  help="tuning objects only: random:0-399, standing:0-39 or your own shapes")
+    @click.option("--scenarios", default=DataSpec.scenarios, show_default=True,
+                  help="the judge's scenario presets the scenes take in turn; '' for 3 random objects per scene")
     @click.option("--candidates-per-segment", default=DataSpec.candidates_per_segment, show_default=True, type=click.IntRange(1))
     @click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
     @click.option("--seed", default=0, show_default=True, type=click.IntRange(0))
     @click.option("--pool", "pool_size", default=20000, show_default=True, type=click.IntRange(10), help="random HAF features drawn")
     @click.option("--selected", default=300, show_default=True, type=click.IntRange(1), help="kept by F-score")
-    def train_haf(data_dir, out, scenes, object_spec, candidates_per_segment, workers, seed, pool_size, selected) -> None:
+    def train_haf(data_dir, out, scenes, object_spec, scenarios, candidates_per_segment, workers, seed, pool_size,
+                  selected) -> None:
         """Label this detector's own candidates in the simulator, then fit features and the SVM."""
         import tempfile
 
         with tempfile.TemporaryDirectory(prefix="haf-data-") as scratch:
             directory = data_dir or Path(scratch)
             if not (directory / "data.json").is_file():
-                spec = DataSpec(objects=object_spec, scenes=scenes, candidates_per_segment=candidates_per_segment, seed=seed)
+                spec = DataSpec(objects=object_spec, scenarios=scenarios, scenes=scenes,
+                                candidates_per_segment=candidates_per_segment, seed=seed)
                 try:
                     index = generate_data(spec, directory, workers=workers)
                 except ValueError as exc:
