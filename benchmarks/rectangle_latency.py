@@ -36,14 +36,15 @@ def main() -> None:
     parser.add_argument("--objects-per-scene", type=int, default=3)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
-    parser.add_argument("--profile", action="store_true", help="print cProfile's top functions of the detect calls")
+    parser.add_argument("--profile", action="store_true", help="print cProfile's top functions of the detect calls (thread CPU time)")
     args = parser.parse_args()
 
     config = load_config(args.config)
     resolved = resolve(config, registered_stages(make_plugin_manager()), args.config)
     camera = CameraSpec(width=args.width, height=args.height)
     cpu_ms, wall_ms, segments = [], [], []
-    profile = cProfile.Profile() if args.profile else None
+    # The profile counts this thread's CPU time too, so its shares hold on a loaded machine.
+    profile = cProfile.Profile(time.thread_time) if args.profile else None
     for seed in range(args.scenes):
         pipeline = Pipeline.build(resolved)
         with TabletopScene(SceneSpec.from_object_spec(args.objects, args.objects_per_scene, seed, camera=camera)) as scene:
@@ -71,7 +72,10 @@ def main() -> None:
     print(f"detector wall ms:         p50 {np.percentile(wall, 50):.1f}  p95 {np.percentile(wall, 95):.1f}")
     if profile:
         out = io.StringIO()
-        pstats.Stats(profile, stream=out).sort_stats("tottime").print_stats(15)
+        stats = pstats.Stats(profile, stream=out)
+        stats.sort_stats("tottime").print_stats(15)
+        stats.sort_stats("cumulative").print_stats(r"rectangle|geometry|types", 25)
+        stats.print_callees("_pose")
         print(out.getvalue())
 
 

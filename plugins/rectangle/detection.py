@@ -49,7 +49,10 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     first = S.linear_scores(crop, rects, strip_weights, fpfh_weights)
     best = np.argsort(-first, kind="stable")[:rerank]
     shortlist = rects.take(best)
-    scores = model.full_scores(S.rectangle_features(crop, shortlist, model.groups))
+    if model.full_is_cheap:  # the second stage would score with the same weights: reuse the first's
+        scores = first[best] + model.full_offset()
+    else:
+        scores = model.full_scores(S.rectangle_features(crop, shortlist, model.groups))
     centre, angle, opening, plate = S.to_image(crop, shortlist)
     chosen = S.non_maximum_suppression(centre, angle, scores, nms_radius_px * crop.size_scale, 30.0, keep)
     found = [FoundRectangle((float(centre[i, 0]), float(centre[i, 1])), float(angle[i]), float(opening[i]),

@@ -4,6 +4,7 @@ and the ``train rectangle`` / ``evaluate rectangle`` commands."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -60,6 +61,24 @@ class RectangleParams(StageParams):
                                 stride_px=self.stride_px, corner_margin_px=self.corner_margin_px)
 
 
+@dataclass(frozen=True)
+class _Window:
+    """The part of the frame the detector works on: columns [u_lo, u_hi), rows [v_lo, v_hi)."""
+
+    u_lo: int
+    v_lo: int
+    u_hi: int
+    v_hi: int
+
+    @property
+    def rows(self) -> slice:
+        return slice(self.v_lo, self.v_hi)
+
+    @property
+    def cols(self) -> slice:
+        return slice(self.u_lo, self.u_hi)
+
+
 def load_model(name: str) -> RectangleModel:
     return RectangleModel.load(DEFAULT_MODEL if name == "default" else Path(name))
 
@@ -76,42 +95,47 @@ class RectangleDetector(Detector):
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
-        camera_to_base = frame.camera_to_base
         segments = [segment for segment in inputs.segments if segment.mask.sum() >= MIN_SEGMENT_PIXELS]
         if not segments:
             return []
-        # Geometry only where the search can look: around the segments (the crops' margin).
+        # Everything is computed only where the search can look: the window around the
+        # segments (the crops' margin); its arrays are indexed from (u_lo, v_lo).
         margin = int(math.ceil(2 * self.settings.corner_margin_px * intrinsics.fx / self.settings.reference_focal_px)) + 8
         u_lo = max(0, min(s.bbox[0] for s in segments) - margin)
         v_lo = max(0, min(s.bbox[1] for s in segments) - margin)
         u_hi = min(depth.shape[1], max(s.bbox[2] for s in segments) + margin + 1)
         v_hi = min(depth.shape[0], max(s.bbox[3] for s in segments) + margin + 1)
-        window = np.zeros(depth.shape, dtype=bool)
-        window[v_lo:v_hi, u_lo:u_hi] = True
-        valid = (depth > 0) & window
-        camera_points, pixels = backproject(depth, intrinsics, valid)
-        xyz = np.zeros(depth.shape + (3,))
-        xyz[pixels[:, 1], pixels[:, 0]] = transform_points(camera_to_base, camera_points)
+        window = _Window(u_lo, v_lo, u_hi, v_hi)
+        depth_w = depth[window.rows, window.cols]
+        valid = depth_w > 0
+        shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - u_lo, "cy": intrinsics.cy - v_lo})
+        camera_points, pixels = backproject(depth_w, shifted)
+        xyz = np.zeros(depth_w.shape + (3,))
+        xyz[pixels[:, 1], pixels[:, 0]] = transform_points(frame.camera_to_base, camera_points)
         table = inputs.segmentation.table
-        poses = []
-        table_height = np.zeros(depth.shape)
+        table_height = np.zeros(depth_w.shape)
         if table is not None:
             table_height[valid] = table.height_of(xyz[valid])
+        color = frame.color[window.rows, window.cols]
+        poses = []
         for segment in segments:
             if table is not None:
                 height = table_height
             else:
                 height = np.where(valid, xyz[..., 2] - segment.points[:, 2].min(), 0.0)
-            seg_depth = depth[segment.mask & valid]
+            mask = segment.mask[window.rows, window.cols]
+            seg_depth = depth_w[mask & valid]
             depth_m = float(np.median(seg_depth)) if len(seg_depth) else self.params.reference_depth_m
-            obj = S.ObjectImage(frame.color, xyz, valid, height, segment.mask, intrinsics.fx, depth_m)
+            obj = S.ObjectImage(color, xyz, valid, height, mask, intrinsics.fx, depth_m)
             max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
             # More rectangles than kept: those whose object does not fit between the fingers drop out.
             found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 4 * self.params.top_k,
                                             self.params.nms_radius_px, max_width_px)
+            object_height = float(np.percentile(height[mask], 98))
             kept = 0
             for rank, rect in enumerate(found):
-                pose = self._pose(rect, rank, counts, segment, inputs, xyz, height)
+                rect = replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo))  # to full-image pixels
+                pose = self._pose(rect, rank, counts, segment, inputs, window, height, object_height)
                 if pose is not None:
                     poses.append(pose)
                     kept += 1
@@ -120,27 +144,27 @@ class RectangleDetector(Detector):
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
-              xyz: np.ndarray, height: np.ndarray) -> GraspPose | None:
+              window: "_Window", height: np.ndarray, object_height: float) -> GraspPose | None:
+        """``height``: the window's heights above the table; ``object_height``: the segment's top."""
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
         camera_to_base = frame.camera_to_base
-        h, w = depth.shape
         # Sample the middle strip (where the object is between the fingers) on a small grid.
         closing = np.array([math.cos(rect.angle), math.sin(rect.angle)])
         side = np.array([-closing[1], closing[0]])
         a, b = np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7) * rect.opening_px, np.linspace(-0.5, 0.5, 7) * rect.plate_px)
         samples = np.asarray(rect.centre) + a.reshape(-1, 1) * closing + b.reshape(-1, 1) * side
-        u = np.clip(np.round(samples[:, 0]).astype(int), 0, w - 1)
-        v = np.clip(np.round(samples[:, 1]).astype(int), 0, h - 1)
+        u = np.clip(np.round(samples[:, 0]).astype(int), window.u_lo, window.u_hi - 1)
+        v = np.clip(np.round(samples[:, 1]).astype(int), window.v_lo, window.v_hi - 1)
         on_object = segment.mask[v, u] & (depth[v, u] > 0)
         if not on_object.any():
             on_object = depth[v, u] > 0
             if not on_object.any():
                 return None
         centre_depth = float(np.median(depth[v, u][on_object]))  # robust to a stray edge pixel
-        top_height = float(np.median(height[v, u][on_object]))  # the surface's height above the table
-        object_height = float(np.percentile(height[segment.mask], 98)) if segment.mask.any() else top_height
+        # The surface's height above the table.
+        top_height = float(np.median(height[v - window.v_lo, u - window.u_lo][on_object]))
 
         def at_depth(px: np.ndarray) -> np.ndarray:
             x = (px[0] - intrinsics.cx) / intrinsics.fx * centre_depth

@@ -1,6 +1,8 @@
 """Rectangle features (seed 000 §5): per-pixel channels, fuzzy histograms, strip layout.
 
-Every channel is a per-pixel value in [0, 1], so a rectangle's strip histogram is a
+Every channel is a per-pixel value in [0, 1] (kept as a uint8 code, value = code / 255:
+fine enough for 15 bins, and the first search stage looks codes up in tables), so a
+rectangle's strip histogram is a
 sum of per-pixel fuzzy memberships over the strip, divided by its area: integral
 images of the memberships (:mod:`.search`) give it in O(1) for any rectangle.
 
@@ -89,33 +91,54 @@ class FeatureGroups:
         return self.linear_size + 3 * BINS * self.strip_channels * self.nonlinear
 
 
-def ycbcr(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 RGB -> (H, W, 3) float32 Y, Cb, Cr in [0, 1]."""
-    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb).astype(np.float32) / 255.0
-    return ycrcb[..., [0, 2, 1]]
+LEVELS = 255  # channel values are stored as uint8 codes: value = code / LEVELS (steps of 1/255)
 
 
-def _normalised(response: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    """Map a filter response on a [0, 1] image to [0, 1] with a fixed, image-independent scale
-    (a per-image min-max would make the same edge look different in two images)."""
+def to_codes(values: np.ndarray) -> np.ndarray:
+    """Channel values in [0, 1] (any shape) -> uint8 codes, rounded to the nearest level."""
+    return np.rint(np.clip(values, 0.0, 1.0) * LEVELS).astype(np.uint8)
+
+
+def _code_filter(kernel: np.ndarray) -> tuple[np.ndarray, float]:
+    """A filter bank kernel as (scaled kernel, offset) whose response on a uint8 image is the
+    channel's code: the response on the [0, 1] image mapped to [0, 1] with a fixed,
+    image-independent scale (a per-image min-max would make the same edge look different in
+    two images).  Averaging kernels (all weights >= 0) map to response / sum; the others to
+    0.5 + response / (half their absolute sum), clipped (OpenCV's filter saturates)."""
+    kernel = np.asarray(kernel, dtype=np.float64)
     if kernel.sum() > 0 and (kernel >= 0).all():
-        return np.clip(response / kernel.sum(), 0.0, 1.0)
-    return np.clip(0.5 + response / (0.5 * np.abs(kernel).sum()), 0.0, 1.0)
+        return (kernel / kernel.sum()).astype(np.float32), 0.0
+    return (kernel * (2.0 / np.abs(kernel).sum())).astype(np.float32), LEVELS / 2
 
 
-def image_channels(rgb: np.ndarray) -> np.ndarray:
-    """The 17 filter channels of an RGB image: (17, H, W) float32 in [0, 1]."""
-    ycc = ycbcr(rgb)
-    luma = ycc[..., 0]
-    out = np.empty((IMAGE_CHANNELS,) + luma.shape, dtype=np.float32)
-    kernels = EDGE_KERNELS + LAWS_MASKS
-    for index, kernel in enumerate(kernels):
-        k = kernel.astype(np.float32)
-        out[index] = _normalised(cv2.filter2D(luma, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE), k)
-    first_laws = LAWS_MASKS[0].astype(np.float32)
-    for index, channel in enumerate((1, 2)):
-        out[15 + index] = _normalised(cv2.filter2D(ycc[..., channel], cv2.CV_32F, first_laws,
-                                                   borderType=cv2.BORDER_REPLICATE), first_laws)
+LAWS_FILTERS = tuple(_code_filter(kernel) for kernel in LAWS_MASKS)
+CHROMA_FILTER = _code_filter(LAWS_MASKS[0])
+# An edge kernel is -(x cos t + y sin t)·g(x)·g(y) = cos t·(d(x) g(y)) + sin t·(g(x) d(y)) with
+# g the 1-D Gaussian and d = -r·g: all 6 are weighted sums of two separable responses.
+_GAUSS = np.exp(-(np.arange(5) - 2.0) ** 2 / 2).astype(np.float32)
+_GAUSS_DERIVATIVE = (-(np.arange(5) - 2.0) * _GAUSS).astype(np.float32)
+EDGE_WEIGHTS = tuple((2.0 / np.abs(k).sum() * np.cos(np.radians(a)), 2.0 / np.abs(k).sum() * np.sin(np.radians(a)))
+                     for k, a in zip(EDGE_KERNELS, EDGE_ORIENTATIONS_DEG))
+
+
+def image_codes(rgb: np.ndarray) -> np.ndarray:
+    """The 17 filter channels of an RGB image as codes: (H, W, 17) uint8 (value = code / 255).
+
+    Colour to YCbCr (OpenCV's 8-bit conversion); the 6 edge filters and 9 Laws' masks on Y,
+    the first Laws' mask on Cb and Cr."""
+    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb)
+    out = np.empty(rgb.shape[:2] + (IMAGE_CHANNELS,), dtype=np.uint8)
+    luma = np.ascontiguousarray(ycrcb[..., 0])
+    along_x = cv2.sepFilter2D(luma, cv2.CV_32F, _GAUSS_DERIVATIVE, _GAUSS, borderType=cv2.BORDER_REPLICATE)
+    along_y = cv2.sepFilter2D(luma, cv2.CV_32F, _GAUSS, _GAUSS_DERIVATIVE, borderType=cv2.BORDER_REPLICATE)
+    for index, (wx, wy) in enumerate(EDGE_WEIGHTS):
+        out[..., index] = cv2.addWeighted(along_x, wx, along_y, wy, LEVELS / 2, dtype=cv2.CV_8U)
+    for index, (kernel, delta) in enumerate(LAWS_FILTERS, start=len(EDGE_WEIGHTS)):
+        out[..., index] = cv2.filter2D(luma, cv2.CV_8U, kernel, delta=delta, borderType=cv2.BORDER_REPLICATE)
+    kernel, delta = CHROMA_FILTER
+    for index, channel in enumerate((2, 1)):  # Cb, Cr
+        out[..., 15 + index] = cv2.filter2D(np.ascontiguousarray(ycrcb[..., channel]), cv2.CV_8U, kernel, delta=delta,
+                                            borderType=cv2.BORDER_REPLICATE)
     return out
 
 
@@ -147,11 +170,11 @@ def surface_fit(xyz: np.ndarray, valid: np.ndarray, window: int = SURFACE_WINDOW
     return normal_z, curvature
 
 
-def cloud_channels(xyz: np.ndarray, valid: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """(3, H, W) float32: height above the table, normal z, curvature, each in [0, 1]."""
+def cloud_codes(xyz: np.ndarray, valid: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 codes (value = code / 255): height above the table, normal z, curvature."""
     normal_z, curvature = surface_fit(xyz, valid)
-    scaled_height = np.where(valid, np.clip(height / HEIGHT_SCALE_M, 0.0, 1.0), 0.0).astype(np.float32)
-    return np.stack([scaled_height, normal_z, curvature])
+    scaled_height = np.where(valid, np.clip(height / HEIGHT_SCALE_M, 0.0, 1.0), 0.0)
+    return to_codes(np.dstack([scaled_height, normal_z, curvature]))
 
 
 def fpfh_channels(xyz: np.ndarray, valid: np.ndarray) -> np.ndarray:

@@ -133,6 +133,17 @@ class RectangleModel:
     def cheap_weights(self) -> np.ndarray:
         return self.cheap_coef / self.cheap_scale
 
+    @property
+    def full_is_cheap(self) -> bool:
+        """True when the full ranker is the cheap one (no non-linear features, same weights):
+        the search's second stage would then only repeat the first."""
+        return (not self.groups.nonlinear and self.full_coef.shape == self.cheap_coef.shape
+                and np.allclose(self.full_coef / self.full_scale, self.cheap_weights(), rtol=1e-9, atol=1e-12))
+
+    def full_offset(self) -> float:
+        """``full_scores(x) = x · (full_coef / full_scale) + full_offset()``."""
+        return float(-(self.full_mean / self.full_scale) @ self.full_coef)
+
     def save(self, path: Path | str) -> tuple[Path, Path]:
         """Write ``PATH.npz`` (plain arrays) and ``PATH.json`` (metadata); returns both paths."""
         base = Path(path)

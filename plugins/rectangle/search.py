@@ -55,42 +55,64 @@ class ObjectImage:
 
 @dataclass(eq=False)
 class View:
-    """One orientation of an object's crop, with the integral images of its channels."""
+    """One orientation of an object's crop, with its channels."""
 
     angle: float  # radians: the image direction of the closing axis (view x axis)
     to_crop: np.ndarray  # (2, 3) affine, view pixel -> crop pixel (working scale)
     from_crop: np.ndarray  # (2, 3) its inverse
     size: int  # the view is size × size
-    channels: np.ndarray  # (C, size, size) float32 in [0, 1], the strip channels
+    codes: np.ndarray  # (size, size, C) uint8: the strip channels, value = code / 255
+    active: tuple[int, int, int, int]  # x, y, width, height: where codes are computed (0 elsewhere)
     fpfh_integral: np.ndarray | None  # (34, size + 1, size + 1): 33 bins, then the point count
     centre_mask: np.ndarray  # (size, size) bool, the object's pixels
     corner_mask: np.ndarray  # (size, size) bool, dilated
+    _channels: np.ndarray | None = None
     _integral: np.ndarray | None = None
+
+    @property
+    def channels(self) -> np.ndarray:
+        """(C, size, size) float32 channel values in [0, 1]."""
+        if self._channels is None:
+            self._channels = np.moveaxis(self.codes, -1, 0).astype(np.float32) / F.LEVELS
+        return self._channels
 
     @property
     def integral(self) -> np.ndarray:
         """(C·15, size + 1, size + 1) integral images of the fuzzy memberships, built on first use
-        (the first search stage never needs them, so most views of a frame never build them)."""
+        (the search never needs them: its first stage uses :meth:`weighted_integral`)."""
         if self._integral is None:
             self._integral = integral_image(F.fuzzy_memberships(self.channels).reshape(-1, self.size, self.size))
         return self._integral
 
-    def weighted_integral(self, strip_weights: np.ndarray) -> np.ndarray:
+    def weighted_integral(self, tables: np.ndarray) -> np.ndarray:
         """(3, size + 1, size + 1): per strip, the integral image of Σ_j w_j · membership_j.
-        With a linear partition each pixel's weighted sum is a linear interpolation of the
-        channel's 15 weights at its value, so the memberships are never built."""
-        c = self.channels.shape[0]
-        table = strip_weights.reshape(F.STRIPS, c, F.BINS)
-        slope = np.diff(table, axis=2, append=0.0).reshape(F.STRIPS, -1).astype(np.float32)
-        table = table.reshape(F.STRIPS, -1).astype(np.float32)
-        v = np.clip(self.channels, 0.0, 1.0) * (F.BINS - 1)
-        lower = np.minimum(v.astype(np.int32), F.BINS - 2)
-        t = v - lower
-        index = lower + (np.arange(c, dtype=np.int32) * F.BINS)[:, None, None]
-        weighted = np.empty((F.STRIPS, self.size, self.size), dtype=np.float64)
-        for k in range(F.STRIPS):
-            weighted[k] = (table[k][index] + slope[k][index] * t).sum(axis=0)
-        return integral_image(weighted)
+
+        ``tables`` (3, 1, 256, C) float32 from :func:`strip_tables`: with a linear partition a
+        pixel's weighted membership sum in one channel depends on its code only, so per strip
+        one table look-up per channel (OpenCV's LUT, all channels at once) and a sum over
+        channels give the weighted image; the memberships are never built."""
+        c = self.codes.shape[2]
+        x, y, w, h = self.active
+        weighted = np.zeros((self.size, self.size, F.STRIPS), dtype=np.float32)
+        if c and w and h:
+            ones = np.ones(c, dtype=np.float32)
+            codes = np.ascontiguousarray(self.codes[y:y + h, x:x + w] if c > 1 else self.codes[y:y + h, x:x + w, 0])
+            for k in range(F.STRIPS):
+                weighted[y:y + h, x:x + w, k] = (cv2.LUT(codes, tables[k]).reshape(-1, c) @ ones).reshape(h, w)
+        integral = cv2.integral(weighted)
+        return np.moveaxis(integral.reshape(self.size + 1, self.size + 1, F.STRIPS), -1, 0)
+
+
+def strip_tables(strip_weights: np.ndarray) -> np.ndarray:
+    """(3, C·15) weights of the strips' histogram bins -> (3, 1, 256, C) float32: per strip and
+    channel, Σ_j w_j · membership_j(code / 255) for every code (the linear interpolation of
+    the channel's 15 bin weights at the code's value)."""
+    table = np.asarray(strip_weights, dtype=np.float64).reshape(F.STRIPS, -1, F.BINS)
+    v = np.arange(F.LEVELS + 1) / F.LEVELS * (F.BINS - 1)
+    lower = np.minimum(v.astype(np.int64), F.BINS - 2)
+    t = v - lower
+    values = table[:, :, lower] * (1.0 - t) + table[:, :, lower + 1] * t  # (3, C, 256)
+    return np.ascontiguousarray(np.moveaxis(values, 1, 2)[:, None]).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,13 +162,29 @@ def box_sums(integral: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
     return (integral[:, y1, x1] - integral[:, y0, x1] - integral[:, y1, x0] + integral[:, y0, x0]).T
 
 
-def _strip_channels(rotated_color: np.ndarray, rotated_cloud: np.ndarray, groups: F.FeatureGroups) -> np.ndarray:
+FILTER_REACH = 2  # the largest filter (5×5) reads this many pixels beyond a pixel
+
+
+def _strip_codes(rotated_color: np.ndarray, rotated_cloud: np.ndarray | None, groups: F.FeatureGroups,
+                 active: tuple[int, int, int, int]) -> np.ndarray:
+    """(size, size, C) codes of a view, computed only in ``active`` (x, y, w, h; 0 elsewhere).
+    The filters read the view's pixels up to FILTER_REACH beyond it, so the values there are
+    those of filtering the whole view."""
+    size = rotated_color.shape[0]
+    codes = np.zeros((size, size, groups.strip_channels), dtype=np.uint8)
+    x, y, w, h = active
+    if not (w and h and groups.strip_channels):
+        return codes
+    xa, ya = max(0, x - FILTER_REACH), max(0, y - FILTER_REACH)
+    xb, yb = min(size, x + w + FILTER_REACH), min(size, y + h + FILTER_REACH)
+    inner = (slice(y - ya, y - ya + h), slice(x - xa, x - xa + w))
     parts = []
     if groups.image:
-        parts.append(F.image_channels(rotated_color))
+        parts.append(F.image_codes(np.ascontiguousarray(rotated_color[ya:yb, xa:xb]))[inner])
     if groups.cloud:
-        parts.append(rotated_cloud)
-    return np.concatenate(parts) if parts else np.zeros((0,) + rotated_cloud.shape[1:], dtype=np.float32)
+        parts.append(rotated_cloud[y:y + h, x:x + w])
+    codes[y:y + h, x:x + w] = np.dstack(parts)
+    return codes
 
 
 def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGroups,
@@ -182,7 +220,7 @@ def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGrou
     xyz = shrink(obj.xyz[window].astype(np.float32), cv2.INTER_NEAREST)
     height_img = shrink(obj.height[window].astype(np.float32), cv2.INTER_NEAREST)
     mask = shrink(obj.mask[window].astype(np.uint8), cv2.INTER_NEAREST)
-    cloud = F.cloud_channels(xyz, valid, height_img) if groups.cloud else None
+    cloud = F.cloud_codes(xyz, valid, height_img) if groups.cloud else None
     fpfh = F.fpfh_channels(xyz, valid & (height_img > 0.003)) if groups.fpfh else None
     radius = max(1, int(round(settings.corner_margin_px * size_scale * scale)))
     dilated = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1)))
@@ -202,20 +240,22 @@ def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGrou
                                   borderMode=border)
 
         rotated_color = rotate(color, cv2.INTER_LINEAR)
-        rotated_cloud = None
-        if cloud is not None:
-            rotated_cloud = np.moveaxis(rotate(np.ascontiguousarray(np.moveaxis(cloud, 0, -1)), cv2.INTER_NEAREST), -1, 0)
-        channels = _strip_channels(rotated_color, rotated_cloud if rotated_cloud is not None
-                                   else np.zeros((0, side, side), np.float32), groups)
+        rotated_cloud = rotate(cloud, cv2.INTER_NEAREST).reshape(side, side, -1) if cloud is not None else None
+        corner_mask = rotate(dilated, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT)
+        # The search's rectangles have their corners in the dilated mask, so they lie in its
+        # bounding box: only there are the channels needed.  Training's rectangles may lie
+        # anywhere in the crop (extra_region).
+        active = cv2.boundingRect(corner_mask) if extra_region is None else (0, 0, side, side)
+        codes = _strip_codes(rotated_color, rotated_cloud, groups, active)
         fpfh_integral = None
         if fpfh is not None:
             rotated_fpfh = rotate(np.ascontiguousarray(np.moveaxis(fpfh, 0, -1)), cv2.INTER_NEAREST, cv2.BORDER_CONSTANT)
             fpfh_integral = integral_image(np.moveaxis(rotated_fpfh.reshape(side, side, -1), -1, 0))
         views.append(View(
             angle=angle, to_crop=to_crop, from_crop=from_crop, size=side,
-            channels=channels, fpfh_integral=fpfh_integral,
+            codes=codes, active=tuple(int(v) for v in active), fpfh_integral=fpfh_integral,
             centre_mask=rotate(mask, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT).astype(bool),
-            corner_mask=rotate(dilated, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT).astype(bool),
+            corner_mask=corner_mask.astype(bool),
         ))
     return Crop(origin=np.array([x_lo, y_lo], dtype=np.float64), scale=scale, size_scale=size_scale, views=tuple(views))
 
@@ -237,20 +277,25 @@ def candidates(crop: Crop, settings: SearchSettings, max_width_px: float | None)
     """Every rectangle whose centre is on the object and whose four corners are in its dilated mask."""
     stride = max(1, int(round(settings.stride_px * crop.size_scale * crop.scale)))
     sizes = candidate_sizes(crop, settings, max_width_px)
+    if not sizes:
+        return Rectangles.concat([])
+    strip = np.array([s for s, _ in sizes])[:, None]  # (sizes, 1) against (1, centres): size-major order
+    height = np.array([h for _, h in sizes])[:, None]
     parts = []
     for index, view in enumerate(crop.views):
         cy, cx = np.nonzero(view.centre_mask[::stride, ::stride])
-        cy, cx = cy * stride, cx * stride
-        for strip, height in sizes:
-            x0, y0 = cx - (3 * strip) // 2, cy - height // 2
-            x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
-            inside = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
-            x0, y0, x1, y1 = x0[inside], y0[inside], x1[inside], y1[inside]
-            m = view.corner_mask
-            ok = m[y0, x0] & m[y0, x1] & m[y1, x0] & m[y1, x1]
-            n = int(ok.sum())
-            if n:
-                parts.append(Rectangles(np.full(n, index), x0[ok], y0[ok], np.full(n, strip), np.full(n, height)))
+        cy, cx = cy[None] * stride, cx[None] * stride
+        x0, y0 = cx - (3 * strip) // 2, cy - height // 2
+        x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
+        inside = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
+        m = view.corner_mask
+        ok = inside.copy()
+        for xs, ys in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+            ok[inside] &= m[ys[inside], xs[inside]]
+        n = int(ok.sum())
+        if n:
+            parts.append(Rectangles(np.full(n, index), x0[ok], y0[ok], np.broadcast_to(strip, ok.shape)[ok],
+                                    np.broadcast_to(height, ok.shape)[ok]))
     return Rectangles.concat(parts)
 
 
@@ -258,7 +303,7 @@ def strip_histograms(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndar
     """(N, 3, C, 15) strip histograms (each normalised by the strip's area) and (N, 33) FPFH
     means over the rectangle's points (None without FPFH), from the integral images."""
     n = len(rects)
-    channels = crop.views[0].channels.shape[0] * F.BINS
+    channels = crop.views[0].codes.shape[2] * F.BINS
     strips = np.zeros((n, F.STRIPS, channels), dtype=np.float64)
     has_fpfh = crop.views[0].fpfh_integral is not None
     fpfh = np.zeros((n, F.FPFH_BINS), dtype=np.float64) if has_fpfh else None
@@ -281,7 +326,7 @@ def direct_strip_histograms(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, 
     images per view (the integral images pay off for the thousands of the first stage,
     which uses one weighted integral image per strip instead)."""
     n = len(rects)
-    c = crop.views[0].channels.shape[0]
+    c = crop.views[0].codes.shape[2]
     strips = np.zeros((n, F.STRIPS, c * F.BINS), dtype=np.float64)
     offsets = (np.arange(c) * F.BINS)[:, None, None]
     for row in range(n):
@@ -319,10 +364,11 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
     ``strip_weights`` (3, C·15) and ``fpfh_weights`` (33,) are the model's weights (already
     divided by the feature scales); the constant term does not change a ranking."""
     scores = np.zeros(len(rects))
+    tables = strip_tables(strip_weights)
     for index in np.unique(rects.view):
         rows = np.nonzero(rects.view == index)[0]
         view = crop.views[index]
-        integral = view.weighted_integral(strip_weights)
+        integral = view.weighted_integral(tables)
         x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
         area = (s * h).astype(np.float64)
         total = np.zeros(len(rows))
@@ -374,19 +420,17 @@ def from_image(crop: Crop, centre: np.ndarray, angle: np.ndarray, opening: np.nd
 def non_maximum_suppression(centre: np.ndarray, angle: np.ndarray, scores: np.ndarray, radius_px: float,
                             angle_deg: float, keep: int) -> list[int]:
     """Greedy: the best rectangle suppresses those whose centre is within ``radius_px`` and
-    whose angle is within ``angle_deg`` of it."""
+    whose angle is within ``angle_deg`` of it; then the best one left, up to ``keep``."""
     order = np.argsort(-scores, kind="stable")
-    chosen: list[int] = []
+    centre, angle = centre[order], angle[order]
+    alive = np.ones(len(order), dtype=bool)
     limit = math.radians(angle_deg)
-    for i in order:
-        ok = True
-        for j in chosen:
-            diff = abs((angle[i] - angle[j] + math.pi / 2) % math.pi - math.pi / 2)
-            if np.hypot(*(centre[i] - centre[j])) < radius_px and diff < limit:
-                ok = False
-                break
-        if ok:
-            chosen.append(int(i))
-            if len(chosen) >= keep:
-                break
+    chosen: list[int] = []
+    while len(chosen) < keep and alive.any():
+        i = int(np.argmax(alive))  # the best one not suppressed
+        chosen.append(int(order[i]))
+        diff = np.abs((angle - angle[i] + math.pi / 2) % math.pi - math.pi / 2)
+        near = np.hypot(centre[:, 0] - centre[i, 0], centre[:, 1] - centre[i, 1]) < radius_px
+        alive &= ~(near & (diff < limit))
+        alive[i] = False
     return chosen
