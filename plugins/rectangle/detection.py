@@ -47,7 +47,7 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     strip_weights = cheap[:strip_size].reshape(F.STRIPS, -1)
     fpfh_weights = cheap[strip_size:] if model.groups.fpfh else None
     first = S.linear_scores(crop, rects, strip_weights, fpfh_weights)
-    best = np.argsort(-first, kind="stable")[:rerank]
+    best = _best(first, rerank)
     shortlist = rects.take(best)
     if model.full_is_cheap:  # the second stage would score with the same weights: reuse the first's
         scores = first[best] + model.full_offset()
@@ -58,3 +58,13 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     found = [FoundRectangle((float(centre[i, 0]), float(centre[i, 1])), float(angle[i]), float(opening[i]),
                             float(plate[i]), float(scores[i])) for i in chosen]
     return found, SearchCounts(len(rects), len(shortlist))
+
+
+def _best(scores: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` highest scores, best first (ties: lower index first)."""
+    if len(scores) > count:
+        kth = -np.partition(-scores, count - 1)[count - 1]
+        above = np.flatnonzero(scores > kth)
+        top = np.concatenate([above, np.flatnonzero(scores == kth)[:count - len(above)]])
+        return top[np.lexsort((top, -scores[top]))]
+    return np.argsort(-scores, kind="stable")

@@ -45,9 +45,9 @@ class ObjectImage:
     """What the search needs of one object in one image (detection and training alike)."""
 
     color: np.ndarray  # (H, W, 3) uint8 RGB
-    xyz: np.ndarray  # (H, W, 3) base frame, m
+    xyz: np.ndarray | None  # (H, W, 3) base frame, m (None when the groups use no cloud or FPFH features)
     valid: np.ndarray  # (H, W) bool, depth present
-    height: np.ndarray  # (H, W) m above the table
+    height: np.ndarray | None  # (H, W) m above the table (None as xyz)
     mask: np.ndarray  # (H, W) bool, the object's pixels
     focal_px: float
     depth_m: float  # typical camera distance of the object, scales the candidate sizes
@@ -149,6 +149,20 @@ class Rectangles:
         return Rectangles(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("view", "x0", "y0", "strip", "height")))
 
 
+def _rows_by_view(rects: Rectangles):
+    """(view index, rows of its rectangles) for every view with rectangles; slices when the
+    rectangles come grouped by view (as :func:`candidates` makes them)."""
+    view = rects.view
+    if len(view) and (np.diff(view) >= 0).all():
+        starts = np.flatnonzero(np.r_[True, view[1:] != view[:-1]])
+        ends = np.r_[starts[1:], len(view)]
+        for start, end in zip(starts, ends):
+            yield int(view[start]), slice(int(start), int(end))
+        return
+    for index in np.unique(view):
+        yield int(index), np.nonzero(view == index)[0]
+
+
 def integral_image(channels: np.ndarray) -> np.ndarray:
     """(C, H, W) -> (C, H + 1, W + 1) with a zero first row and column."""
     out = np.zeros((channels.shape[0], channels.shape[1] + 1, channels.shape[2] + 1), dtype=np.float64)
@@ -216,12 +230,14 @@ def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGrou
         return cv2.resize(image, (crop_w, crop_h), interpolation=interpolation)
 
     color = shrink(obj.color[window], cv2.INTER_AREA)
-    valid = shrink(obj.valid[window].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
-    xyz = shrink(obj.xyz[window].astype(np.float32), cv2.INTER_NEAREST)
-    height_img = shrink(obj.height[window].astype(np.float32), cv2.INTER_NEAREST)
     mask = shrink(obj.mask[window].astype(np.uint8), cv2.INTER_NEAREST)
-    cloud = F.cloud_codes(xyz, valid, height_img) if groups.cloud else None
-    fpfh = F.fpfh_channels(xyz, valid & (height_img > 0.003)) if groups.fpfh else None
+    cloud = fpfh = None
+    if groups.cloud or groups.fpfh:
+        valid = shrink(obj.valid[window].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
+        xyz = shrink(obj.xyz[window].astype(np.float32), cv2.INTER_NEAREST)
+        height_img = shrink(obj.height[window].astype(np.float32), cv2.INTER_NEAREST)
+        cloud = F.cloud_codes(xyz, valid, height_img) if groups.cloud else None
+        fpfh = F.fpfh_channels(xyz, valid & (height_img > 0.003)) if groups.fpfh else None
     radius = max(1, int(round(settings.corner_margin_px * size_scale * scale)))
     dilated = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1)))
 
@@ -365,13 +381,12 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
     divided by the feature scales); the constant term does not change a ranking."""
     scores = np.zeros(len(rects))
     tables = strip_tables(strip_weights)
-    for index in np.unique(rects.view):
-        rows = np.nonzero(rects.view == index)[0]
+    for index, rows in _rows_by_view(rects):
         view = crop.views[index]
         integral = view.weighted_integral(tables)
         x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
         area = (s * h).astype(np.float64)
-        total = np.zeros(len(rows))
+        total = np.zeros(len(x0))
         for k in range(F.STRIPS):
             total += box_sums(integral[k:k + 1], x0 + k * s, y0, x0 + (k + 1) * s, y0 + h)[:, 0] / area
         if fpfh_weights is not None and view.fpfh_integral is not None:
