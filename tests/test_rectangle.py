@@ -221,3 +221,58 @@ def test_the_detector_refuses_a_corrupt_model_at_start(tmp_path):
 
     with pytest.raises(ModelFileError, match=r"m\.npz: full_coef is float64 \(1832,\), expected float64 \(1833,\)"):
         RectangleDetector(RectangleParams(model=str(tmp_path / "m")))
+
+
+def test_image_codes_are_the_normalised_filter_bank_rounded_to_255_levels():
+    """Seed 000's 17 channels (6 edges and 9 Laws' masks on Y, the first Laws' mask on Cb, Cr),
+    each mapped to [0, 1] with its fixed scale, filtered here in floating point one by one."""
+    import cv2
+
+    rng = np.random.default_rng(8)
+    rgb = cv2.GaussianBlur(rng.integers(0, 256, (40, 52, 3), dtype=np.uint8), (3, 3), 1.0)
+    ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb).astype(np.float32) / 255
+    planes = [(ycrcb[..., 0], k) for k in F.EDGE_KERNELS + F.LAWS_MASKS] + [(ycrcb[..., 2], F.LAWS_MASKS[0]),
+                                                                           (ycrcb[..., 1], F.LAWS_MASKS[0])]
+    expected = []
+    for image, kernel in planes:
+        response = cv2.filter2D(image, cv2.CV_32F, kernel.astype(np.float32), borderType=cv2.BORDER_REPLICATE)
+        scaled = response / kernel.sum() if (kernel >= 0).all() else 0.5 + response / (0.5 * np.abs(kernel).sum())
+        expected.append(np.clip(scaled, 0, 1))
+
+    codes = F.image_codes(rgb)
+
+    assert codes.shape == (40, 52, 17) and codes.dtype == np.uint8
+    np.testing.assert_allclose(codes / 255.0, np.dstack(expected), atol=0.5 / 255 + 1e-5)
+
+
+def test_found_rectangles_carry_the_full_models_score_on_their_features():
+    """With no non-linear features the full model is the first stage's: the search skips the
+    second stage, and each rectangle's score is still the full model on its feature vector."""
+    from grasp_daemon_plugins.rectangle.detection import find_rectangles
+
+    rng = np.random.default_rng(9)
+    groups = F.FeatureGroups(cloud=False, fpfh=False, nonlinear=False)
+    size = groups.size
+    coef, mean, scale = rng.normal(size=size), rng.uniform(0, 0.1, size), rng.uniform(0.05, 0.2, size)
+    model = RectangleModel(groups, mean, scale, coef, mean, scale, coef, {})
+    assert model.full_is_cheap
+    obj = _object_image(rng)
+
+    found, counts = find_rectangles(obj, model, S.SearchSettings(), rerank=50, keep=5, nms_radius_px=10.0,
+                                    max_width_px=None)
+
+    assert len(found) == 5 and counts.reranked == 50
+    crop = S.build_crop(obj, S.SearchSettings(), groups)
+    rects = S.from_image(crop, np.array([r.centre for r in found]), np.array([r.angle for r in found]),
+                         np.array([r.opening_px for r in found]), np.array([r.plate_px for r in found]))
+    full = model.full_scores(S.rectangle_features(crop, rects, groups))
+    np.testing.assert_allclose([r.score for r in found], full, rtol=1e-4, atol=1e-4)
+    assert [r.score for r in found] == sorted((r.score for r in found), reverse=True)
+
+
+def test_best_indices_are_a_stable_sort_of_the_scores():
+    from grasp_daemon_plugins.rectangle.detection import _best
+
+    rng = np.random.default_rng(10)
+    for scores in (rng.integers(0, 30, 2000).astype(float), rng.normal(size=2000), np.zeros(7)):
+        np.testing.assert_array_equal(_best(scores, 300), np.argsort(-scores, kind="stable")[:300])

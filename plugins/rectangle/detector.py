@@ -27,6 +27,37 @@ _SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linsp
                                                                           np.linspace(-0.5, 0.5, 7)))
 
 
+# The simulated Franka Panda hand (grasp_daemon/sim/gripper.py): its palm's collision mesh
+# spans ±PALM_HALF_LENGTH_M along the closing axis and ±PALM_HALF_WIDTH_M across it and starts
+# FINGER_LENGTH_M behind the fingertips; each finger pad is FINGER_THICKNESS_M thick (along the
+# closing axis, outside the opening) and FINGER_PAD_WIDTH_M wide.
+PALM_HALF_LENGTH_M = 0.104
+PALM_HALF_WIDTH_M = 0.032
+FINGER_LENGTH_M = 0.046
+FINGER_THICKNESS_M = 0.014
+FINGER_PAD_WIDTH_M = 0.021
+HAND_REACH_M = math.hypot(PALM_HALF_LENGTH_M, PALM_HALF_WIDTH_M) + 0.01
+
+
+def _hand_collides(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing: np.ndarray,
+                   width: float, clearance: float) -> bool:
+    """Would the hand, opened to ``width`` and swept along ``approach`` to ``position`` (the
+    centre between the fingertips), meet one of the scene's ``points``?  Whatever lies behind
+    the fingertips in a finger's footprint, or behind the palm's face in the palm's footprint,
+    is on the sweep (the executor's approach is straight along ``approach``)."""
+    relative = points - position
+    behind = relative @ -approach  # distance behind the fingertips, towards the palm
+    candidate = behind >= -clearance
+    relative, behind = relative[candidate], behind[candidate]
+    along = np.abs(relative @ closing)
+    across = np.abs(relative @ _cross(approach, closing))
+    in_finger = ((along >= width / 2 - clearance) & (along <= width / 2 + FINGER_THICKNESS_M + clearance)
+                 & (across <= FINGER_PAD_WIDTH_M / 2 + clearance))
+    in_palm = ((behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance)
+               & (across <= PALM_HALF_WIDTH_M + clearance))
+    return bool((in_finger | in_palm).any())
+
+
 def _median(values: np.ndarray) -> float:
     """np.median of a small non-empty array, without its overhead."""
     ordered = np.sort(values, axis=None)
@@ -63,6 +94,11 @@ class RectangleParams(StageParams):
     width_margin: float = Field(default=0.01, ge=0, description="added to the rectangle's opening, m")
     finger_band_m: float = Field(default=0.03, gt=0,
                                  description="width of the band the fingers sweep (finger width + clearance), m")
+    centre_on_object: bool = Field(default=False, description="move the grasp along the closing axis to the middle "
+                                                               "of the object's points between the fingers")
+    check_collisions: bool = Field(default=True, description="drop poses whose hand (palm and fingers, swept down "
+                                                             "the approach) would meet a point of the scene")
+    collision_clearance_m: float = Field(default=0.003, ge=0, description="the hand's boxes are grown by this, m")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -157,6 +193,7 @@ class RectangleDetector(Detector):
                 table_height = np.zeros(depth_w.shape)
                 table_height[valid] = table.height_of(xyz[valid])
         color = frame.color[window.rows, window.cols]
+        scene_points = inputs.segmentation.scene.points
         poses = []
         for segment in segments:
             floor_z = None if table is not None else float(segment.points[:, 2].min())
@@ -169,14 +206,18 @@ class RectangleDetector(Detector):
             obj = S.ObjectImage(color, xyz, valid, height, mask, intrinsics.fx, depth_m)
             max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
             # More rectangles than kept: those whose object does not fit between the fingers drop out.
-            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 4 * self.params.top_k,
+            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 8 * self.params.top_k,
                                             self.params.nms_radius_px, max_width_px)
+            # The scene's points the hand could meet at any of this segment's grasps.
+            centre_xy = segment.points[:, :2].mean(axis=0)
+            reach = float(np.linalg.norm(segment.points[:, :2] - centre_xy, axis=1).max()) + HAND_REACH_M
+            nearby = scene_points[np.linalg.norm(scene_points[:, :2] - centre_xy, axis=1) <= reach]
             rows, cols = np.nonzero(mask)
             object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             kept = 0
             for rank, rect in enumerate(found):
                 rect = replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo))  # to full-image pixels
-                pose = self._pose(rect, rank, counts, segment, inputs, heights, floor_z, object_height)
+                pose = self._pose(rect, rank, counts, segment, inputs, heights, floor_z, object_height, nearby)
                 if pose is not None:
                     poses.append(pose)
                     kept += 1
@@ -185,8 +226,10 @@ class RectangleDetector(Detector):
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
-              heights: "_Heights", floor_z: float | None, object_height: float) -> GraspPose | None:
-        """``object_height``: the segment's top above the table (``floor_z`` without a table)."""
+              heights: "_Heights", floor_z: float | None, object_height: float,
+              scene_points: np.ndarray) -> GraspPose | None:
+        """``object_height``: the segment's top above the table (``floor_z`` without a table);
+        ``scene_points``: the scene's points near the segment, for the collision check."""
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
@@ -236,13 +279,21 @@ class RectangleDetector(Detector):
         relative = segment.points - position
         above = relative @ -approach >= -0.005  # at or above the fingertips
         band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
-        along = np.abs(relative[above & band] @ closing_unit)
-        needed = 2 * float(along.max()) if len(along) else 0.0
+        along = relative[above & band] @ closing_unit
+        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
+        if self.params.centre_on_object and len(along):
+            # Centre the fingers on what stands between them, so neither opens wider than it must.
+            low, high = float(along.min()), float(along.max())
+            position = position + closing_unit * (low + high) / 2
+            needed = high - low
         width = max(opening, needed) + self.params.width_margin
         if width > inputs.gripper.max_opening:
             if needed + self.params.width_margin > inputs.gripper.max_opening:
                 return None
             width = inputs.gripper.max_opening
+        if self.params.check_collisions and _hand_collides(scene_points, position, approach, closing_unit, width,
+                                                           self.params.collision_clearance_m):
+            return None
         return GraspPose.from_axes(
             position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
