@@ -53,6 +53,9 @@ params:
       table_clearance: 0.01
       width_margin: 0.01
       finger_band_m: 0.03       # the fingers' band: wide enough for what stands between them
+      centre_on_object: true    # fingers centred on the object's points between them
+      check_collisions: true    # drop poses whose hand would meet a scene point on the way down
+      collision_clearance_m: 0.003
 
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m

@@ -94,7 +94,7 @@ class RectangleParams(StageParams):
     width_margin: float = Field(default=0.01, ge=0, description="added to the rectangle's opening, m")
     finger_band_m: float = Field(default=0.03, gt=0,
                                  description="width of the band the fingers sweep (finger width + clearance), m")
-    centre_on_object: bool = Field(default=False, description="move the grasp along the closing axis to the middle "
+    centre_on_object: bool = Field(default=True, description="move the grasp along the closing axis to the middle "
                                                                "of the object's points between the fingers")
     check_collisions: bool = Field(default=True, description="drop poses whose hand (palm and fingers, swept down "
                                                              "the approach) would meet a point of the scene")
