@@ -127,19 +127,16 @@ def image_codes(rgb: np.ndarray) -> np.ndarray:
     Colour to YCbCr (OpenCV's 8-bit conversion); the 6 edge filters and 9 Laws' masks on Y,
     the first Laws' mask on Cb and Cr."""
     ycrcb = cv2.cvtColor(rgb, cv2.COLOR_RGB2YCrCb)
-    out = np.empty(rgb.shape[:2] + (IMAGE_CHANNELS,), dtype=np.uint8)
     luma = np.ascontiguousarray(ycrcb[..., 0])
     along_x = cv2.sepFilter2D(luma, cv2.CV_32F, _GAUSS_DERIVATIVE, _GAUSS, borderType=cv2.BORDER_REPLICATE)
     along_y = cv2.sepFilter2D(luma, cv2.CV_32F, _GAUSS, _GAUSS_DERIVATIVE, borderType=cv2.BORDER_REPLICATE)
-    for index, (wx, wy) in enumerate(EDGE_WEIGHTS):
-        out[..., index] = cv2.addWeighted(along_x, wx, along_y, wy, LEVELS / 2, dtype=cv2.CV_8U)
-    for index, (kernel, delta) in enumerate(LAWS_FILTERS, start=len(EDGE_WEIGHTS)):
-        out[..., index] = cv2.filter2D(luma, cv2.CV_8U, kernel, delta=delta, borderType=cv2.BORDER_REPLICATE)
+    planes = [cv2.addWeighted(along_x, wx, along_y, wy, LEVELS / 2, dtype=cv2.CV_8U) for wx, wy in EDGE_WEIGHTS]
+    planes += [cv2.filter2D(luma, cv2.CV_8U, kernel, delta=delta, borderType=cv2.BORDER_REPLICATE)
+               for kernel, delta in LAWS_FILTERS]
     kernel, delta = CHROMA_FILTER
-    for index, channel in enumerate((2, 1)):  # Cb, Cr
-        out[..., 15 + index] = cv2.filter2D(np.ascontiguousarray(ycrcb[..., channel]), cv2.CV_8U, kernel, delta=delta,
-                                            borderType=cv2.BORDER_REPLICATE)
-    return out
+    planes += [cv2.filter2D(np.ascontiguousarray(ycrcb[..., channel]), cv2.CV_8U, kernel, delta=delta,
+                            borderType=cv2.BORDER_REPLICATE) for channel in (2, 1)]  # Cb, Cr
+    return cv2.merge(planes).reshape(rgb.shape[:2] + (IMAGE_CHANNELS,))
 
 
 def surface_fit(xyz: np.ndarray, valid: np.ndarray, window: int = SURFACE_WINDOW) -> tuple[np.ndarray, np.ndarray]:

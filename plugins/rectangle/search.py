@@ -85,7 +85,8 @@ class View:
         return self._integral
 
     def weighted_integral(self, tables: np.ndarray) -> np.ndarray:
-        """(3, size + 1, size + 1): per strip, the integral image of Σ_j w_j · membership_j.
+        """(3, h + 1, w + 1): per strip, the integral image of Σ_j w_j · membership_j over the
+        active region (x, y, w, h): a box's coordinates in it are the view's minus (x, y).
 
         ``tables`` (3, 1, 256, C) float32 from :func:`strip_tables`: with a linear partition a
         pixel's weighted membership sum in one channel depends on its code only, so per strip
@@ -93,14 +94,13 @@ class View:
         channels give the weighted image; the memberships are never built."""
         c = self.codes.shape[2]
         x, y, w, h = self.active
-        weighted = np.zeros((self.size, self.size, F.STRIPS), dtype=np.float32)
+        weighted = np.zeros((h, w, F.STRIPS), dtype=np.float32)
         if c and w and h:
             ones = np.ones(c, dtype=np.float32)
             codes = np.ascontiguousarray(self.codes[y:y + h, x:x + w] if c > 1 else self.codes[y:y + h, x:x + w, 0])
             for k in range(F.STRIPS):
-                weighted[y:y + h, x:x + w, k] = (cv2.LUT(codes, tables[k]).reshape(-1, c) @ ones).reshape(h, w)
-        integral = cv2.integral(weighted)
-        return np.moveaxis(integral.reshape(self.size + 1, self.size + 1, F.STRIPS), -1, 0)
+                weighted[..., k] = (cv2.LUT(codes, tables[k]).reshape(-1, c) @ ones).reshape(h, w)
+        return np.moveaxis(cv2.integral(weighted).reshape(h + 1, w + 1, F.STRIPS), -1, 0)
 
 
 def strip_tables(strip_weights: np.ndarray) -> np.ndarray:
@@ -303,11 +303,11 @@ def candidates(crop: Crop, settings: SearchSettings, max_width_px: float | None)
         cy, cx = cy[None] * stride, cx[None] * stride
         x0, y0 = cx - (3 * strip) // 2, cy - height // 2
         x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
-        inside = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
+        ok = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
         m = view.corner_mask
-        ok = inside.copy()
-        for xs, ys in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
-            ok[inside] &= m[ys[inside], xs[inside]]
+        xs0, ys0 = np.maximum(x0, 0), np.maximum(y0, 0)  # in range wherever ok, so the look-ups are safe
+        xs1, ys1 = np.minimum(x1, view.size - 1), np.minimum(y1, view.size - 1)
+        ok &= m[ys0, xs0] & m[ys0, xs1] & m[ys1, xs0] & m[ys1, xs1]
         n = int(ok.sum())
         if n:
             parts.append(Rectangles(np.full(n, index), x0[ok], y0[ok], np.broadcast_to(strip, ok.shape)[ok],
@@ -374,8 +374,9 @@ def rectangle_features(crop: Crop, rects: Rectangles, groups: F.FeatureGroups) -
 
 
 def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh_weights: np.ndarray | None) -> np.ndarray:
-    """Scores of a linear model on the linear features, for many rectangles, without building
-    their feature vectors: per strip, one weighted membership image and its integral image.
+    """Scores of a linear model on the linear features, for many rectangles (each inside its
+    view's active region, as candidates are), without building their feature vectors: per
+    strip, one weighted membership image and its integral image.
 
     ``strip_weights`` (3, C·15) and ``fpfh_weights`` (33,) are the model's weights (already
     divided by the feature scales); the constant term does not change a ranking."""
@@ -387,8 +388,9 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
         x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
         area = (s * h).astype(np.float64)
         total = np.zeros(len(x0))
+        ax, ay = view.active[:2]  # candidates lie in the active region
         for k in range(F.STRIPS):
-            total += box_sums(integral[k:k + 1], x0 + k * s, y0, x0 + (k + 1) * s, y0 + h)[:, 0] / area
+            total += box_sums(integral[k:k + 1], x0 - ax + k * s, y0 - ay, x0 - ax + (k + 1) * s, y0 - ay + h)[:, 0] / area
         if fpfh_weights is not None and view.fpfh_integral is not None:
             sums = box_sums(view.fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
             total += sums[:, :F.FPFH_BINS] @ fpfh_weights / np.maximum(sums[:, F.FPFH_BINS], 1.0)
