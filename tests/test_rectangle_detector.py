@@ -125,7 +125,7 @@ def test_train_and_evaluate_commands_run_on_a_generated_dataset(tmp_path):
 def test_the_hand_check_sees_neighbours_under_the_fingers_and_the_palm_but_not_the_grasped_object():
     """A 4 cm wide object grasped from above with a 6 cm opening: its own points lie between
     the fingers; a neighbour where a finger comes down, or tall enough to meet the palm, collides."""
-    from grasp_daemon_plugins.rectangle.detector import _hand_collides
+    from grasp_daemon_plugins.rectangle.hand import hand_collides
 
     down, closing = np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])
     position = np.array([0.5, 0.0, 0.64])  # between the fingertips, 2 cm below the object's top at 0.66
@@ -135,7 +135,7 @@ def test_the_hand_check_sees_neighbours_under_the_fingers_and_the_palm_but_not_t
     table = np.stack(np.meshgrid(np.linspace(0.3, 0.7, 41), np.linspace(-0.2, 0.2, 41), [0.62]), axis=-1).reshape(-1, 3)
 
     def collides(*parts):
-        return _hand_collides(np.concatenate(parts), position, down, closing, 0.06, 0.003)
+        return hand_collides(np.concatenate(parts), position, down, closing, 0.06, 0.003)
 
     assert not collides(target, table)
     finger_neighbour = np.array([[0.5 + 0.036, 0.0, 0.65]])  # 3 cm tall, where the right finger comes down

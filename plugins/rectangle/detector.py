@@ -17,6 +17,7 @@ from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
+from grasp_daemon_plugins.rectangle.hand import HAND_REACH_M, hand_collides
 from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
 
 DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
@@ -25,37 +26,6 @@ MIN_SEGMENT_PIXELS = 20
 # (across the middle third) and of its plate length.
 _SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7),
                                                                           np.linspace(-0.5, 0.5, 7)))
-
-
-# The simulated Franka Panda hand (grasp_daemon/sim/gripper.py): its palm's collision mesh
-# spans ±PALM_HALF_LENGTH_M along the closing axis and ±PALM_HALF_WIDTH_M across it and starts
-# FINGER_LENGTH_M behind the fingertips; each finger pad is FINGER_THICKNESS_M thick (along the
-# closing axis, outside the opening) and FINGER_PAD_WIDTH_M wide.
-PALM_HALF_LENGTH_M = 0.104
-PALM_HALF_WIDTH_M = 0.032
-FINGER_LENGTH_M = 0.046
-FINGER_THICKNESS_M = 0.014
-FINGER_PAD_WIDTH_M = 0.021
-HAND_REACH_M = math.hypot(PALM_HALF_LENGTH_M, PALM_HALF_WIDTH_M) + 0.01
-
-
-def _hand_collides(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing: np.ndarray,
-                   width: float, clearance: float) -> bool:
-    """Would the hand, opened to ``width`` and swept along ``approach`` to ``position`` (the
-    centre between the fingertips), meet one of the scene's ``points``?  Whatever lies behind
-    the fingertips in a finger's footprint, or behind the palm's face in the palm's footprint,
-    is on the sweep (the executor's approach is straight along ``approach``)."""
-    relative = points - position
-    behind = relative @ -approach  # distance behind the fingertips, towards the palm
-    candidate = behind >= -clearance
-    relative, behind = relative[candidate], behind[candidate]
-    along = np.abs(relative @ closing)
-    across = np.abs(relative @ _cross(approach, closing))
-    in_finger = ((along >= width / 2 - clearance) & (along <= width / 2 + FINGER_THICKNESS_M + clearance)
-                 & (across <= FINGER_PAD_WIDTH_M / 2 + clearance))
-    in_palm = ((behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance)
-               & (across <= PALM_HALF_WIDTH_M + clearance))
-    return bool((in_finger | in_palm).any())
 
 
 def _median(values: np.ndarray) -> float:
@@ -291,7 +261,7 @@ class RectangleDetector(Detector):
             if needed + self.params.width_margin > inputs.gripper.max_opening:
                 return None
             width = inputs.gripper.max_opening
-        if self.params.check_collisions and _hand_collides(scene_points, position, approach, closing_unit, width,
+        if self.params.check_collisions and hand_collides(scene_points, position, approach, closing_unit, width,
                                                            self.params.collision_clearance_m):
             return None
         return GraspPose.from_axes(

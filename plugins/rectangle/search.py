@@ -7,9 +7,10 @@ its three strips ``s`` pixels wide each.  Integral images of the fuzzy membershi
 any strip's histogram in O(1).
 
 Two stages (Jiang et al.'s two-step search): a linear model on the linear features is
-a weighted sum of memberships, so per strip one weighted image and its integral image
-score *every* candidate with four look-ups; the full model (with the non-linear
-features) re-ranks the best few hundred.  Non-maximum suppression keeps the top K.
+a weighted sum of memberships, so per strip one weighted image (a table look-up of each
+pixel's channel codes) and its integral image score *every* candidate with four look-ups;
+the full model (with the non-linear features) re-ranks the best few hundred, a step
+skipped when the full model is the linear one.  Non-maximum suppression keeps the top K.
 """
 
 from __future__ import annotations

@@ -1,0 +1,41 @@
+"""Does the gripper's hand meet the scene on its way to a grasp?  A check on the scene's points
+with the simulated Panda hand's boxes (palm and finger pads), for the detector to drop poses
+the executor would abort with ``collision_on_approach``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# The simulated Franka Panda hand (grasp_daemon/sim/gripper.py): its palm's collision mesh
+# spans ±PALM_HALF_LENGTH_M along the closing axis and ±PALM_HALF_WIDTH_M across it and starts
+# FINGER_LENGTH_M behind the fingertips; each finger pad is FINGER_THICKNESS_M thick (along the
+# closing axis, outside the opening) and FINGER_PAD_WIDTH_M wide.
+PALM_HALF_LENGTH_M = 0.104
+PALM_HALF_WIDTH_M = 0.032
+FINGER_LENGTH_M = 0.046
+FINGER_THICKNESS_M = 0.014
+FINGER_PAD_WIDTH_M = 0.021
+HAND_REACH_M = math.hypot(PALM_HALF_LENGTH_M, PALM_HALF_WIDTH_M) + 0.01
+
+
+def hand_collides(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing: np.ndarray,
+                   width: float, clearance: float) -> bool:
+    """Would the hand, opened to ``width`` and swept along ``approach`` to ``position`` (the
+    centre between the fingertips), meet one of the scene's ``points``?  Whatever lies behind
+    the fingertips in a finger's footprint, or behind the palm's face in the palm's footprint,
+    is on the sweep (the executor's approach is straight along ``approach``)."""
+    relative = points - position
+    behind = relative @ -approach  # distance behind the fingertips, towards the palm
+    candidate = behind >= -clearance
+    relative, behind = relative[candidate], behind[candidate]
+    along = np.abs(relative @ closing)
+    a, c = approach, closing
+    side = np.array([a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]])  # a × c
+    across = np.abs(relative @ side)
+    in_finger = ((along >= width / 2 - clearance) & (along <= width / 2 + FINGER_THICKNESS_M + clearance)
+                 & (across <= FINGER_PAD_WIDTH_M / 2 + clearance))
+    in_palm = ((behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance)
+               & (across <= PALM_HALF_WIDTH_M + clearance))
+    return bool((in_finger | in_palm).any())
