@@ -276,3 +276,22 @@ def test_best_indices_are_a_stable_sort_of_the_scores():
     rng = np.random.default_rng(10)
     for scores in (rng.integers(0, 30, 2000).astype(float), rng.normal(size=2000), np.zeros(7)):
         np.testing.assert_array_equal(_best(scores, 300), np.argsort(-scores, kind="stable")[:300])
+        tiebreak = rng.integers(0, 5, len(scores)).astype(float)
+        np.testing.assert_array_equal(_best(scores, 300, tiebreak), np.lexsort((np.arange(len(scores)), tiebreak, -scores))[:300])
+
+
+def test_a_textureless_object_is_grasped_in_its_middle():
+    """Every rectangle of a uniformly black box scores the same: the tie goes to the middle."""
+    from grasp_daemon_plugins.rectangle.detection import find_rectangles
+
+    obj = _object_image(np.random.default_rng(11))
+    obj = S.ObjectImage(np.zeros_like(obj.color), obj.xyz, obj.valid, obj.height, obj.mask, obj.focal_px, obj.depth_m)
+    groups = F.FeatureGroups(cloud=False, fpfh=False, nonlinear=False)
+    w = np.random.default_rng(12).normal(size=groups.size)
+    model = RectangleModel(groups, np.zeros(groups.size), np.ones(groups.size), w, np.zeros(groups.size),
+                           np.ones(groups.size), w, {})
+
+    found, _ = find_rectangles(obj, model, S.SearchSettings(), rerank=300, keep=1, nms_radius_px=10.0, max_width_px=None)
+
+    # the 45 x 40 px object spans x 50..94, y 40..79: its middle is (72, 59.5)
+    np.testing.assert_allclose(found[0].centre, (72.0, 59.5), atol=3.0)

@@ -46,8 +46,10 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     strip_size = F.STRIPS * F.BINS * model.groups.strip_channels
     strip_weights = cheap[:strip_size].reshape(F.STRIPS, -1)
     fpfh_weights = cheap[strip_size:] if model.groups.fpfh else None
-    first = S.linear_scores(crop, rects, strip_weights, fpfh_weights)
-    best = _best(first, rerank)
+    # Differences below 1e-9 are the integral images' rounding, not the model: ties, broken
+    # towards the object's middle (a textureless object scores every rectangle the same).
+    first = np.round(S.linear_scores(crop, rects, strip_weights, fpfh_weights), 9)
+    best = _best(first, rerank, S.distance_to_view_centre(crop, rects))
     shortlist = rects.take(best)
     if model.full_is_cheap:  # the second stage would score with the same weights: reuse the first's
         scores = first[best] + model.full_offset()
@@ -60,11 +62,16 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     return found, SearchCounts(len(rects), len(shortlist))
 
 
-def _best(scores: np.ndarray, count: int) -> np.ndarray:
-    """Indices of the ``count`` highest scores, best first (ties: lower index first)."""
+def _best(scores: np.ndarray, count: int, tiebreak: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the ``count`` highest scores, best first; ties: lower ``tiebreak`` first, then
+    lower index."""
+    tiebreak = np.zeros(len(scores)) if tiebreak is None else tiebreak
     if len(scores) > count:
         kth = -np.partition(-scores, count - 1)[count - 1]
         above = np.flatnonzero(scores > kth)
-        top = np.concatenate([above, np.flatnonzero(scores == kth)[:count - len(above)]])
-        return top[np.lexsort((top, -scores[top]))]
-    return np.argsort(-scores, kind="stable")
+        equal = np.flatnonzero(scores == kth)
+        equal = equal[np.lexsort((equal, tiebreak[equal]))][:count - len(above)]
+        top = np.concatenate([above, equal])
+    else:
+        top = np.arange(len(scores))
+    return top[np.lexsort((top, tiebreak[top], -scores[top]))]

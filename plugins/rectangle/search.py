@@ -399,6 +399,12 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
     return scores
 
 
+def distance_to_view_centre(crop: Crop, rects: Rectangles) -> np.ndarray:
+    """(N,) working pixels from each rectangle's centre to its view's centre (the crop's)."""
+    middle = (crop.views[0].size - 1) / 2
+    return np.hypot(rects.x0 + 1.5 * rects.strip - 0.5 - middle, rects.y0 + rects.height / 2 - 0.5 - middle)
+
+
 def to_image(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Full-image centre (N, 2), closing angle (N,) in radians, opening and plate length (N,) px."""
     centre = np.zeros((len(rects), 2))
