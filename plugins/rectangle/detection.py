@@ -46,12 +46,32 @@ def find_rectangles(obj: S.ObjectImage, model: RectangleModel, settings: S.Searc
     strip_size = F.STRIPS * F.BINS * model.groups.strip_channels
     strip_weights = cheap[:strip_size].reshape(F.STRIPS, -1)
     fpfh_weights = cheap[strip_size:] if model.groups.fpfh else None
-    first = S.linear_scores(crop, rects, strip_weights, fpfh_weights)
-    best = np.argsort(-first, kind="stable")[:rerank]
+    # Differences below 1e-9 are the integral images' rounding, not the model: ties, broken
+    # towards the object's middle (a textureless object scores every rectangle the same).
+    first = np.round(S.linear_scores(crop, rects, strip_weights, fpfh_weights), 9)
+    best = _best(first, rerank, S.distance_to_view_centre(crop, rects))
     shortlist = rects.take(best)
-    scores = model.full_scores(S.rectangle_features(crop, shortlist, model.groups))
+    if model.full_is_cheap:  # the second stage would score with the same weights: reuse the first's
+        scores = first[best] + model.full_offset()
+    else:
+        scores = model.full_scores(S.rectangle_features(crop, shortlist, model.groups))
     centre, angle, opening, plate = S.to_image(crop, shortlist)
     chosen = S.non_maximum_suppression(centre, angle, scores, nms_radius_px * crop.size_scale, 30.0, keep)
     found = [FoundRectangle((float(centre[i, 0]), float(centre[i, 1])), float(angle[i]), float(opening[i]),
                             float(plate[i]), float(scores[i])) for i in chosen]
     return found, SearchCounts(len(rects), len(shortlist))
+
+
+def _best(scores: np.ndarray, count: int, tiebreak: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the ``count`` highest scores, best first; ties: lower ``tiebreak`` first, then
+    lower index."""
+    tiebreak = np.zeros(len(scores)) if tiebreak is None else tiebreak
+    if len(scores) > count:
+        kth = -np.partition(-scores, count - 1)[count - 1]
+        above = np.flatnonzero(scores > kth)
+        equal = np.flatnonzero(scores == kth)
+        equal = equal[np.lexsort((equal, tiebreak[equal]))][:count - len(above)]
+        top = np.concatenate([above, equal])
+    else:
+        top = np.arange(len(scores))
+    return top[np.lexsort((top, tiebreak[top], -scores[top]))]

@@ -4,6 +4,7 @@ and the ``train rectangle`` / ``evaluate rectangle`` commands."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -13,13 +14,30 @@ from pydantic import Field, field_validator
 from grasp_daemon.geometry import DOWN, backproject, transform_points, unit
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.stages import Detector, StageParams, StageSpec
-from grasp_daemon.types import DetectionInput, GraspPose, Segment
+from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
+from grasp_daemon_plugins.rectangle.hand import HAND_REACH_M, hand_collides
 from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
 
 DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
 MIN_SEGMENT_PIXELS = 20
+# Where _pose samples a rectangle's middle strip: a 7 × 7 grid, as fractions of its opening
+# (across the middle third) and of its plate length.
+_SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7),
+                                                                          np.linspace(-0.5, 0.5, 7)))
+
+
+def _median(values: np.ndarray) -> float:
+    """np.median of a small non-empty array, without its overhead."""
+    ordered = np.sort(values, axis=None)
+    n = len(ordered)
+    return float((ordered[(n - 1) // 2] + ordered[n // 2]) / 2)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs more than the rest of a pose)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class RectangleParams(StageParams):
@@ -46,6 +64,11 @@ class RectangleParams(StageParams):
     width_margin: float = Field(default=0.01, ge=0, description="added to the rectangle's opening, m")
     finger_band_m: float = Field(default=0.03, gt=0,
                                  description="width of the band the fingers sweep (finger width + clearance), m")
+    centre_on_object: bool = Field(default=True, description="move the grasp along the closing axis to the middle "
+                                                               "of the object's points between the fingers")
+    check_collisions: bool = Field(default=True, description="drop poses whose hand (palm and fingers, swept down "
+                                                             "the approach) would meet a point of the scene")
+    collision_clearance_m: float = Field(default=0.003, ge=0, description="the hand's boxes are grown by this, m")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -58,6 +81,44 @@ class RectangleParams(StageParams):
         return S.SearchSettings(widths_px=tuple(self.widths_px), heights_px=tuple(self.heights_px),
                                 reference_depth_m=self.reference_depth_m, work_scale=self.work_scale,
                                 stride_px=self.stride_px, corner_margin_px=self.corner_margin_px)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The part of the frame the detector works on: columns [u_lo, u_hi), rows [v_lo, v_hi)."""
+
+    u_lo: int
+    v_lo: int
+    u_hi: int
+    v_hi: int
+
+    @property
+    def rows(self) -> slice:
+        return slice(self.v_lo, self.v_hi)
+
+    @property
+    def cols(self) -> slice:
+        return slice(self.u_lo, self.u_hi)
+
+
+@dataclass(frozen=True)
+class _Heights:
+    """Heights above the table of a frame's pixels, computed for the pixels asked about only."""
+
+    depth: np.ndarray
+    intrinsics: Intrinsics
+    camera_to_base: np.ndarray
+    table: TablePlane | None
+
+    def at(self, u: np.ndarray, v: np.ndarray, floor_z: float | None) -> np.ndarray:
+        """Heights (m) of full-image pixels (u, v): above the table plane, or above ``floor_z``
+        (base-frame z) without a table; 0 where the depth is missing."""
+        z = self.depth[v, u].astype(np.float64)
+        k = self.intrinsics
+        camera = np.column_stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z])
+        base = transform_points(self.camera_to_base, camera)
+        height = self.table.height_of(base) if self.table is not None else base[:, 2] - floor_z
+        return np.where(z > 0, height, 0.0)
 
 
 def load_model(name: str) -> RectangleModel:
@@ -76,42 +137,57 @@ class RectangleDetector(Detector):
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
-        camera_to_base = frame.camera_to_base
         segments = [segment for segment in inputs.segments if segment.mask.sum() >= MIN_SEGMENT_PIXELS]
         if not segments:
             return []
-        # Geometry only where the search can look: around the segments (the crops' margin).
+        # Everything is computed only where the search can look: the window around the
+        # segments (the crops' margin); its arrays are indexed from (u_lo, v_lo).
         margin = int(math.ceil(2 * self.settings.corner_margin_px * intrinsics.fx / self.settings.reference_focal_px)) + 8
         u_lo = max(0, min(s.bbox[0] for s in segments) - margin)
         v_lo = max(0, min(s.bbox[1] for s in segments) - margin)
         u_hi = min(depth.shape[1], max(s.bbox[2] for s in segments) + margin + 1)
         v_hi = min(depth.shape[0], max(s.bbox[3] for s in segments) + margin + 1)
-        window = np.zeros(depth.shape, dtype=bool)
-        window[v_lo:v_hi, u_lo:u_hi] = True
-        valid = (depth > 0) & window
-        camera_points, pixels = backproject(depth, intrinsics, valid)
-        xyz = np.zeros(depth.shape + (3,))
-        xyz[pixels[:, 1], pixels[:, 0]] = transform_points(camera_to_base, camera_points)
+        window = _Window(u_lo, v_lo, u_hi, v_hi)
         table = inputs.segmentation.table
-        poses = []
-        table_height = np.zeros(depth.shape)
-        if table is not None:
-            table_height[valid] = table.height_of(xyz[valid])
-        for segment in segments:
+        heights = _Heights(depth, intrinsics, frame.camera_to_base, table)
+        depth_w = depth[window.rows, window.cols]
+        valid = depth_w > 0
+        # The base-frame points of the window: only the cloud and FPFH features need them.
+        xyz = table_height = None
+        if self.model.groups.cloud or self.model.groups.fpfh:
+            shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - u_lo, "cy": intrinsics.cy - v_lo})
+            camera_points, pixels = backproject(depth_w, shifted)
+            xyz = np.zeros(depth_w.shape + (3,))
+            xyz[pixels[:, 1], pixels[:, 0]] = transform_points(frame.camera_to_base, camera_points)
             if table is not None:
-                height = table_height
-            else:
-                height = np.where(valid, xyz[..., 2] - segment.points[:, 2].min(), 0.0)
-            seg_depth = depth[segment.mask & valid]
+                table_height = np.zeros(depth_w.shape)
+                table_height[valid] = table.height_of(xyz[valid])
+        color = frame.color[window.rows, window.cols]
+        scene_points = inputs.segmentation.scene.points
+        poses = []
+        for segment in segments:
+            floor_z = None if table is not None else float(segment.points[:, 2].min())
+            height = table_height
+            if xyz is not None and table is None:
+                height = np.where(valid, xyz[..., 2] - floor_z, 0.0)
+            mask = segment.mask[window.rows, window.cols]
+            seg_depth = depth_w[mask & valid]
             depth_m = float(np.median(seg_depth)) if len(seg_depth) else self.params.reference_depth_m
-            obj = S.ObjectImage(frame.color, xyz, valid, height, segment.mask, intrinsics.fx, depth_m)
+            obj = S.ObjectImage(color, xyz, valid, height, mask, intrinsics.fx, depth_m)
             max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
             # More rectangles than kept: those whose object does not fit between the fingers drop out.
-            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 4 * self.params.top_k,
+            found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 8 * self.params.top_k,
                                             self.params.nms_radius_px, max_width_px)
+            # The scene's points the hand could meet at any of this segment's grasps.
+            centre_xy = segment.points[:, :2].mean(axis=0)
+            reach = float(np.linalg.norm(segment.points[:, :2] - centre_xy, axis=1).max()) + HAND_REACH_M
+            nearby = scene_points[np.linalg.norm(scene_points[:, :2] - centre_xy, axis=1) <= reach]
+            rows, cols = np.nonzero(mask)
+            object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             kept = 0
             for rank, rect in enumerate(found):
-                pose = self._pose(rect, rank, counts, segment, inputs, xyz, height)
+                rect = replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo))  # to full-image pixels
+                pose = self._pose(rect, rank, counts, segment, inputs, heights, floor_z, object_height, nearby)
                 if pose is not None:
                     poses.append(pose)
                     kept += 1
@@ -120,7 +196,10 @@ class RectangleDetector(Detector):
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
-              xyz: np.ndarray, height: np.ndarray) -> GraspPose | None:
+              heights: "_Heights", floor_z: float | None, object_height: float,
+              scene_points: np.ndarray) -> GraspPose | None:
+        """``object_height``: the segment's top above the table (``floor_z`` without a table);
+        ``scene_points``: the scene's points near the segment, for the collision check."""
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
@@ -129,8 +208,8 @@ class RectangleDetector(Detector):
         # Sample the middle strip (where the object is between the fingers) on a small grid.
         closing = np.array([math.cos(rect.angle), math.sin(rect.angle)])
         side = np.array([-closing[1], closing[0]])
-        a, b = np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7) * rect.opening_px, np.linspace(-0.5, 0.5, 7) * rect.plate_px)
-        samples = np.asarray(rect.centre) + a.reshape(-1, 1) * closing + b.reshape(-1, 1) * side
+        samples = (np.asarray(rect.centre) + (_SAMPLES_ALONG * rect.opening_px)[:, None] * closing
+                   + (_SAMPLES_ACROSS * rect.plate_px)[:, None] * side)
         u = np.clip(np.round(samples[:, 0]).astype(int), 0, w - 1)
         v = np.clip(np.round(samples[:, 1]).astype(int), 0, h - 1)
         on_object = segment.mask[v, u] & (depth[v, u] > 0)
@@ -138,9 +217,9 @@ class RectangleDetector(Detector):
             on_object = depth[v, u] > 0
             if not on_object.any():
                 return None
-        centre_depth = float(np.median(depth[v, u][on_object]))  # robust to a stray edge pixel
-        top_height = float(np.median(height[v, u][on_object]))  # the surface's height above the table
-        object_height = float(np.percentile(height[segment.mask], 98)) if segment.mask.any() else top_height
+        centre_depth = _median(depth[v, u][on_object])  # robust to a stray edge pixel
+        # The surface's height above the table.
+        top_height = _median(heights.at(u[on_object], v[on_object], floor_z))
 
         def at_depth(px: np.ndarray) -> np.ndarray:
             x = (px[0] - intrinsics.cx) / intrinsics.fx * centre_depth
@@ -169,14 +248,22 @@ class RectangleDetector(Detector):
         # that opens to fit; one that cannot fit in the gripper is dropped.
         relative = segment.points - position
         above = relative @ -approach >= -0.005  # at or above the fingertips
-        band = np.abs(relative @ np.cross(approach, closing_unit)) <= self.params.finger_band_m / 2
-        along = np.abs(relative[above & band] @ closing_unit)
-        needed = 2 * float(along.max()) if len(along) else 0.0
+        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
+        along = relative[above & band] @ closing_unit
+        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
+        if self.params.centre_on_object and len(along):
+            # Centre the fingers on what stands between them, so neither opens wider than it must.
+            low, high = float(along.min()), float(along.max())
+            position = position + closing_unit * (low + high) / 2
+            needed = high - low
         width = max(opening, needed) + self.params.width_margin
         if width > inputs.gripper.max_opening:
             if needed + self.params.width_margin > inputs.gripper.max_opening:
                 return None
             width = inputs.gripper.max_opening
+        if self.params.check_collisions and hand_collides(scene_points, position, approach, closing_unit, width,
+                                                           self.params.collision_clearance_m):
+            return None
         return GraspPose.from_axes(
             position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
