@@ -12,7 +12,10 @@ from grasp_daemon.benchmark import (
     DOCS_BEGIN,
     DOCS_END,
     Benchmark,
+    LatencySummary,
     ObjectOutcome,
+    Rates,
+    SceneOutcome,
     graspable_ceiling,
     object_rates,
     record_attempt,
@@ -84,6 +87,76 @@ def test_without_every_verdict_there_is_no_normalised_figure():
     placed = [(1, ObjectOutcome("a", "random_urdfs", proposed=True, attempts=1, first_attempt="lifted", fate="lifted"))]
     rates = object_rates(placed, graspable={1: {"other": True}})
     assert rates.graspable_rate is None and rates.normalised_first_attempt is None
+
+
+def _outcome(name, category, attempts=0, first=None, fate="on_table"):
+    return ObjectOutcome(name, category, proposed=attempts > 0, attempts=attempts, first_attempt=first, fate=fate)
+
+
+def test_a_report_of_hand_made_scenes_pins_every_figure():
+    """Two clutter scenes: 5 objects, one never proposed, one knocked off; standing shapes also add up as 'standing'."""
+    scenes = [
+        SceneOutcome(11, {"a": _outcome("a", "random_urdfs", 1, "lifted", "lifted"),
+                          "b": _outcome("b", "standing/box", 2, "slipped_during_lift", "lifted"),
+                          "c": _outcome("c", "standing/cylinder")},
+                     attempt_reasons=["lifted", "slipped_during_lift", "lifted"], cleared=False,
+                     latency={"detector": [1.0, 3.0], "total": [2.0, 4.0], "not_a_stage": [9.0]}, peak_rss_mb=123456.7),
+        SceneOutcome(22, {"d": _outcome("d", "random_urdfs", 2, "collision_on_approach", "knocked_off_table"),
+                          "e": _outcome("e", "random_urdfs", 1, "lifted", "lifted")},
+                     attempt_reasons=["collision_on_approach", "lifted", "collision_on_approach"], cleared=True,
+                     latency={"detector": [5.0], "executor": [100.0]}, peak_rss_mb=20.0),
+    ]
+    graspable = {11: {"a": True, "b": True, "c": False}, 22: {"d": True, "e": True}}
+    bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=2, seed=7, max_attempts=2,
+                      scenario="clutter", workers=2)
+    report = bench._report(scenes, wall_s=12.3456, cpu_s=7.891, graspable=graspable)
+    assert (report.detector, report.scenario, report.objects, report.scenes, report.seed, report.max_attempts,
+            report.workers) == ("pca", "clutter", "random:0-399", 2, 7, 2, 2)
+    assert report.objects_per_scene == 8  # clutter's most
+    assert (report.objects_total, report.attempts, report.successes) == (5, 6, 3)
+    assert (report.first_attempt_success_rate, report.first_attempt_ci95) == (0.4, (0.1176, 0.7693))
+    assert (report.lifted_per_object, report.lifted_per_object_ci95) == (0.6, (0.2307, 0.8824))
+    assert (report.abstention_rate, report.abstention_ci95) == (0.2, (0.0362, 0.6245))
+    assert (report.success_rate, report.success_rate_ci95) == (0.5, (0.1876, 0.8124))
+    assert (report.clearance_rate, report.attempts_per_object, report.attempts_per_lifted) == (0.5, 1.2, 2.0)
+    assert report.knocked_off == 1
+    assert (report.graspable_rate, report.graspable_ci95, report.normalised_first_attempt) == (0.8, (0.3755, 0.9638), 0.5)
+    assert report.failures == {"collision_on_approach": 2, "knocked_off_table": 1, "never_proposed": 1,
+                               "slipped_during_lift": 1}
+    assert list(report.by_category) == ["random_urdfs", "standing", "standing/box", "standing/cylinder"]
+    assert report.by_category["random_urdfs"] == Rates(
+        objects=3, first_attempt_success_rate=0.6667, first_attempt_ci95=(0.2077, 0.9385), lifted_per_object=0.6667,
+        lifted_per_object_ci95=(0.2077, 0.9385), abstention_rate=0.0, abstention_ci95=(0.0, 0.5615), attempts=4,
+        successes=2, success_rate=0.5, success_rate_ci95=(0.15, 0.85), attempts_per_lifted=2.0, knocked_off=1,
+        graspable_rate=1.0, graspable_ci95=(0.4385, 1.0), normalised_first_attempt=0.6667)
+    assert report.by_category["standing"] == Rates(
+        objects=2, first_attempt_success_rate=0.0, first_attempt_ci95=(0.0, 0.6576), lifted_per_object=0.5,
+        lifted_per_object_ci95=(0.0945, 0.9055), abstention_rate=0.5, abstention_ci95=(0.0945, 0.9055), attempts=2,
+        successes=1, success_rate=0.5, success_rate_ci95=(0.0945, 0.9055), attempts_per_lifted=2.0, knocked_off=0,
+        graspable_rate=0.5, graspable_ci95=(0.0945, 0.9055), normalised_first_attempt=0.0)
+    cylinder = report.by_category["standing/cylinder"]
+    assert (cylinder.objects, cylinder.abstention_rate, cylinder.attempts, cylinder.success_rate, cylinder.success_rate_ci95,
+            cylinder.attempts_per_lifted, cylinder.graspable_rate, cylinder.normalised_first_attempt) == (
+        1, 1.0, 0, 0.0, (0.0, 1.0), None, 0.0, None)  # not one graspable: no normalised figure
+    assert report.by_category["standing/box"].lifted_per_object == 1.0
+    assert report.latency_ms == {
+        "detector": LatencySummary(p50=3.0, p95=4.8, max=5.0),
+        "executor": LatencySummary(p50=100.0, p95=100.0, max=100.0),
+        "total": LatencySummary(p50=3.0, p95=3.9, max=4.0),
+    }
+    assert report.peak_rss_mb == 123456.7  # the largest worker's, above this process's own
+    assert (report.wall_time_s, report.cpu_time_s) == (12.35, 7.89)
+
+
+def test_a_report_of_no_scenes_is_zeros_not_a_division_error():
+    bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=0, scenario="isolated",
+                      objects_per_scene=3)
+    report = bench._report([], wall_s=0.0, cpu_s=0.0, graspable=None)
+    assert (report.objects_total, report.objects_per_scene, report.clearance_rate, report.attempts_per_object) == (0, 3, 0.0, 0.0)
+    assert (report.first_attempt_success_rate, report.first_attempt_ci95, report.attempts_per_lifted) == (0.0, (0.0, 1.0), None)
+    assert report.failures == {"knocked_off_table": 0, "never_proposed": 0} and report.by_category == {}
+    assert report.graspable_rate is None and report.latency_ms == {}
+    assert 10.0 < report.peak_rss_mb < 100_000.0  # this process's own peak in MB (ru_maxrss is in kB)
 
 
 def test_scene_seeds_are_fixed_numbers():
