@@ -184,6 +184,16 @@ def test_a_box_dropped_after_a_jerk_up_is_lost_while_held(box_description):
     assert outcome.sim_time_s == pytest.approx(0.1125, abs=1e-9)  # the first check of the hold
 
 
+def test_a_box_lost_after_the_last_check_of_a_lift_without_hold_is_reported_untouched(box_description):
+    # No hold: the 12 cm lift at 2 m/s takes 15 steps, contacts checked at the 6th and 12th; the box goes in the last 3.
+    outcome = lifted_with(box_description, closing_force=1.6, lift_height=0.12, lift_speed=2.0, hold_time=0.0)
+
+    assert (outcome.success, outcome.reason, outcome.object_name) == (False, "slipped_during_lift", "box")
+    assert outcome.detail == "touched by 0 of 2 fingers at the end, 4.4 cm up"
+    assert outcome.lift_height == pytest.approx(0.0445, abs=0.001)
+    assert outcome.sim_time_s == pytest.approx(0.1125, abs=1e-9)  # closing takes 12 steps, the lift 15
+
+
 def test_lift_and_hold_take_the_simulated_time_their_parameters_say(box_description):
     default = lifted_with(box_description)  # lift 0.15 m at 0.3 m/s, hold 1 s
     longer_lift = lifted_with(box_description, lift_height=0.30)

@@ -769,8 +769,9 @@ class _GraspRun:
         fingers = self._touching().get(name, set())
         if self.lift_height >= self.motion.success_height and len(fingers) == 2:
             return "lifted", name, f"lifted {self.lift_height * 100:.1f} cm"
-        if len(fingers) < 2:
-            return "slipped_during_lift", name, f"held by one finger only, {self.lift_height * 100:.1f} cm up"
+        if len(fingers) < 2:  # none, too, when no hold follows the lift's last contact check
+            return ("slipped_during_lift", name,
+                    f"touched by {len(fingers)} of 2 fingers at the end, {self.lift_height * 100:.1f} cm up")
         return "slipped_during_lift", name, f"only {self.lift_height * 100:.1f} cm up"
 
     def _slipped(self, name: str, start: np.ndarray, when: str) -> tuple[ExecutionReason, str, str]:
