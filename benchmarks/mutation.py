@@ -146,15 +146,6 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "the sequence number counts up from 1 and the source time is ns since 1970: both non-negative, "
         "where signed and unsigned 64-bit integers have the same bytes",
     ),
-    *(
-        Equivalent(
-            "gripper_success_rule", "xǁ_GraspRunǁ_lift", line,
-            "the hold loop has just returned unless the object is touched after the last step, so the "
-            "default of .get() is never used (with hold_time 0 it could be, and the mutant would then "
-            "raise instead of reporting a one-finger hold)",
-        )
-        for line in ("fingers = self._touching().get(name, None)", "fingers = self._touching().get(name, )")
-    ),
     Equivalent(
         "gripper_success_rule", "xǁ_GraspRunǁ_lift",
         "if self.lift_height > self.motion.success_height and len(fingers) == 2:",

@@ -206,3 +206,92 @@ def test_pipeline_publishes_only_what_passes_the_gate_best_first(tmp_path):
     message = pipeline.perceive(render([SMALL_BOX], frame_id=1)).message
     assert [pose.score for pose in message.poses] == [0.9]
     assert message.filtered_out["not_finite"] == 1 and message.filtered_out["orientation_mismatch"] == 1
+
+
+# -- each check at its edge, one field at a time (fast, so a broken check is named at once) ----------------------
+
+
+def turned_about_z(degrees: float) -> list[float]:
+    """down_pose's quaternion, turned by ``degrees`` about the vertical (the axes stay those of down_pose)."""
+    half = math.radians(degrees) / 2
+    turn = np.array([0.0, 0.0, math.sin(half), math.cos(half)])  # [x, y, z, w]
+    x, y, z, w = down_pose().orientation
+    a, b, c, d = turn  # Hamilton product turn * q, written out
+    return [d * x + a * w + b * z - c * y, d * y - a * z + b * w + c * x, d * z + a * y - b * x + c * w,
+            d * w - a * x - b * y - c * z]
+
+
+def without(field: str) -> GraspPose:
+    return GraspPose.model_construct(**{k: v for k, v in down_pose().__dict__.items() if k != field})
+
+
+def test_every_field_is_read_as_the_type_a_robot_needs():
+    refused = {
+        "malformed": [
+            down_pose(position=[0.5, 0.0]), down_pose(position=[0.5, 0.0, 0.7, 1.0]), down_pose(position=np.array([0.5, 0.0, 0.7])),
+            down_pose(position=[0.5, True, 0.7]), down_pose(position=[0.5, "0", 0.7]), down_pose(orientation=[0.0, 1.0, 0.0]),
+            down_pose(width=True), down_pose(width="0.05"), down_pose(width=None), down_pose(score=False),
+            down_pose(frame_id=1.0), down_pose(frame_id=True), down_pose(stamp_ns="2"), down_pose(segment_id=0.5),
+            down_pose(frame_id=-1), down_pose(width=-0.01),  # numbers, but not valid ones
+            down_pose(detector=7), down_pose(extras=[1]), down_pose(extras={"a": float("nan")}), down_pose(extras={"a": object()}),
+            without("width"), without("position"), without("detector"), without("segment_id"),
+            {"position": [0.5, 0.0, 0.7]}, None,
+        ],
+        "not_finite": [
+            down_pose(position=[0.5, 0.0, float("inf")]), down_pose(approach=[0.0, -float("inf"), -1.0]),
+            down_pose(width=float("nan")), down_pose(score=-float("inf")),
+        ],
+    }
+    for reason, poses in refused.items():
+        for pose in poses:
+            assert GATE.check(pose) == (None, reason), pose
+    kept = [
+        down_pose(position=(1, 0, 1)),  # a tuple of ints is a position too
+        down_pose(frame_id=np.int64(3), stamp_ns=np.uint32(9)),  # numpy integers are integers
+        down_pose(width=0, score=np.float32(0.5)),
+        down_pose(extras={"inliers": [1, 2], "note": "x"}),
+        without("extras"),
+    ]
+    safe = [GATE.check(pose)[0] for pose in kept]
+    assert None not in safe
+    assert (safe[0].position, type(safe[0].position[0])) == ([1.0, 0.0, 1.0], float)
+    assert (safe[1].frame_id, safe[1].stamp_ns, safe[2].width, safe[2].score) == (3, 9, 0.0, 0.5)
+    assert (safe[3].extras, safe[4].extras) == ({"inliers": [1, 2], "note": "x"}, {})
+
+
+def test_axes_and_quaternion_are_unit_to_one_percent_and_come_out_exactly_unit():
+    assert GATE.check(down_pose(approach=[0.0, 0.0, -1.0099]))[0].approach == [0.0, 0.0, -1.0]
+    assert GATE.check(down_pose(approach=[0.0, 0.0, -0.9901]))[0].approach == [0.0, 0.0, -1.0]
+    assert GATE.check(down_pose(closing_axis=[1.0099, 0.0, 0.0]))[0].closing_axis == [1.0, 0.0, 0.0]
+    assert GATE.check(down_pose(orientation=[1.0099 * v for v in down_pose().orientation]))[0].orientation == down_pose().orientation
+    for pose in (down_pose(approach=[0.0, 0.0, -1.0101]), down_pose(approach=[0.0, 0.0, -0.9899]),
+                 down_pose(closing_axis=[1.0101, 0.0, 0.0]), down_pose(orientation=[0.9899 * v for v in down_pose().orientation])):
+        assert GATE.check(pose) == (None, "bad_axes")
+
+
+def test_axes_may_be_off_perpendicular_by_0_05_and_leave_exactly_perpendicular():
+    def tilted_closing(dot: float, scale: float = 1.0) -> GraspPose:
+        return down_pose(closing_axis=[scale * math.sqrt(1 - dot * dot), 0.0, -scale * dot])  # approach is (0, 0, -1)
+
+    for dot in (0.049, -0.049):
+        safe, reason = GATE.check(tilted_closing(dot))
+        assert reason is None and safe.closing_axis == [1.0, 0.0, 0.0] and safe.orientation == down_pose().orientation
+    assert GATE.check(tilted_closing(0.0499, scale=1.009))[1] is None  # the bound is on the unit axes' product
+    for dot in (0.051, -0.051):
+        assert GATE.check(tilted_closing(dot)) == (None, "bad_axes")
+
+
+def test_the_quaternion_may_differ_from_the_axes_by_one_degree():
+    assert GATE.check(down_pose(orientation=turned_about_z(0.9)))[0].orientation == down_pose().orientation
+    assert GATE.check(down_pose(orientation=turned_about_z(-0.9)))[1] is None
+    for degrees in (1.1, -1.1, 90.0, 180.0):
+        assert GATE.check(down_pose(orientation=turned_about_z(degrees))) == (None, "orientation_mismatch"), degrees
+
+
+def test_admit_counts_every_reason_and_keeps_the_order():
+    poses = [down_pose(score=0.1), None, down_pose(width=0.09), down_pose(score=0.3), down_pose(width=float("nan")), None]
+    kept, refused = GATE.admit(poses)
+    assert [pose.score for pose in kept] == [0.1, 0.3]
+    assert refused == {"malformed": 2, "not_finite": 1, "bad_axes": 0, "orientation_mismatch": 0,
+                       "outside_workspace": 0, "too_wide": 1, "approach_angle": 0}
+    assert GATE.admit([]) == ([], refused | {"malformed": 0, "not_finite": 0, "too_wide": 0})
