@@ -86,15 +86,17 @@ def test_the_defaults_cover_the_simulated_tabletop():
 
 
 @pytest.mark.parametrize(
-    "fields",
+    "fields, message",
     [
-        {"workspace_min": [0, 0, 1], "workspace_max": [1, 1, 1]},
-        {"workspace_min": [0, 0]},
-        {"max_opening": 0.08},  # the opening is the gripper's (gripper.max_opening), not the filter's
-        {"max_approach_angle_deg": 181},
-        {"max_width": 0.1},
+        ({"workspace_min": [0, 0, 1], "workspace_max": [1, 1, 1]},
+         r"workspace_min \[0\.0, 0\.0, 1\.0\] must be below workspace_max \[1\.0, 1\.0, 1\.0\] on every axis"),
+        ({"workspace_min": [0, 0]}, r"workspace_min\n  List should have at least 3 items"),
+        # the opening is the gripper's (gripper.max_opening), not the filter's
+        ({"max_opening": 0.08}, r"max_opening\n  Extra inputs are not permitted"),
+        ({"max_approach_angle_deg": 181}, r"max_approach_angle_deg\n  Input should be less than or equal to 180"),
+        ({"max_width": 0.1}, r"max_width\n  Extra inputs are not permitted"),
     ],
 )
-def test_bad_configs_are_rejected(fields):
-    with pytest.raises(ValidationError):
+def test_bad_configs_are_rejected_with_the_field_and_the_problem(fields, message):
+    with pytest.raises(ValidationError, match=message):
         GraspFilterConfig(**fields)
