@@ -115,6 +115,15 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         'only adds "scene": null when a frame has no scene; the header model reads an absent and a null '
         "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
     ),
+    *(
+        Equivalent(
+            "safety", "x__vector", line,
+            "the list holds Python floats (float() of each item just before), so numpy makes a float64 array "
+            "whatever dtype says",
+        )
+        for line in ("vector = np.array([float(v) for v in value], dtype=None)",
+                     "vector = np.array([float(v) for v in value], )")
+    ),
     Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
         "the formats are this module's own (7d, iI, I): none holds an X, so stripping X too changes nothing",

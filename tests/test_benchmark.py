@@ -94,7 +94,7 @@ def _outcome(name, category, attempts=0, first=None, fate="on_table"):
 
 
 def test_a_report_of_hand_made_scenes_pins_every_figure():
-    """Two clutter scenes: 5 objects, one never proposed, one knocked off; standing shapes also add up as 'standing'."""
+    """Three clutter scenes: 6 objects, one never proposed, one knocked off; standing shapes also add up as 'standing'."""
     scenes = [
         SceneOutcome(11, {"a": _outcome("a", "random_urdfs", 1, "lifted", "lifted"),
                           "b": _outcome("b", "standing/box", 2, "slipped_during_lift", "lifted"),
@@ -105,30 +105,32 @@ def test_a_report_of_hand_made_scenes_pins_every_figure():
                           "e": _outcome("e", "random_urdfs", 1, "lifted", "lifted")},
                      attempt_reasons=["collision_on_approach", "lifted", "collision_on_approach"], cleared=True,
                      latency={"detector": [5.0], "executor": [100.0]}, peak_rss_mb=20.0),
+        SceneOutcome(33, {"f": _outcome("f", "random_urdfs", 1, "closed_on_nothing")},
+                     attempt_reasons=["closed_on_nothing"], cleared=False, peak_rss_mb=123456.78),
     ]
-    graspable = {11: {"a": True, "b": True, "c": False}, 22: {"d": True, "e": True}}
-    bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=2, seed=7, max_attempts=2,
+    graspable = {11: {"a": True, "b": True, "c": False}, 22: {"d": True, "e": True}, 33: {"f": False}}
+    bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=3, seed=7, max_attempts=2,
                       scenario="clutter", workers=2)
     report = bench._report(scenes, wall_s=12.3456, cpu_s=7.891, graspable=graspable)
     assert (report.detector, report.scenario, report.objects, report.scenes, report.seed, report.max_attempts,
-            report.workers) == ("pca", "clutter", "random:0-399", 2, 7, 2, 2)
+            report.workers) == ("pca", "clutter", "random:0-399", 3, 7, 2, 2)
     assert report.objects_per_scene == 8  # clutter's most
-    assert (report.objects_total, report.attempts, report.successes) == (5, 6, 3)
-    assert (report.first_attempt_success_rate, report.first_attempt_ci95) == (0.4, (0.1176, 0.7693))
-    assert (report.lifted_per_object, report.lifted_per_object_ci95) == (0.6, (0.2307, 0.8824))
-    assert (report.abstention_rate, report.abstention_ci95) == (0.2, (0.0362, 0.6245))
-    assert (report.success_rate, report.success_rate_ci95) == (0.5, (0.1876, 0.8124))
-    assert (report.clearance_rate, report.attempts_per_object, report.attempts_per_lifted) == (0.5, 1.2, 2.0)
+    assert (report.objects_total, report.attempts, report.successes) == (6, 7, 3)
+    assert (report.first_attempt_success_rate, report.first_attempt_ci95) == (0.3333, (0.0968, 0.7))
+    assert (report.lifted_per_object, report.lifted_per_object_ci95) == (0.5, (0.1876, 0.8124))
+    assert (report.abstention_rate, report.abstention_ci95) == (0.1667, (0.0301, 0.5635))
+    assert (report.success_rate, report.success_rate_ci95) == (0.4286, (0.1582, 0.7495))
+    assert (report.clearance_rate, report.attempts_per_object, report.attempts_per_lifted) == (0.3333, 1.167, 2.333)
     assert report.knocked_off == 1
-    assert (report.graspable_rate, report.graspable_ci95, report.normalised_first_attempt) == (0.8, (0.3755, 0.9638), 0.5)
-    assert report.failures == {"collision_on_approach": 2, "knocked_off_table": 1, "never_proposed": 1,
-                               "slipped_during_lift": 1}
+    assert (report.graspable_rate, report.graspable_ci95, report.normalised_first_attempt) == (0.6667, (0.3, 0.9032), 0.5)
+    assert report.failures == {"closed_on_nothing": 1, "collision_on_approach": 2, "knocked_off_table": 1,
+                               "never_proposed": 1, "slipped_during_lift": 1}
     assert list(report.by_category) == ["random_urdfs", "standing", "standing/box", "standing/cylinder"]
     assert report.by_category["random_urdfs"] == Rates(
-        objects=3, first_attempt_success_rate=0.6667, first_attempt_ci95=(0.2077, 0.9385), lifted_per_object=0.6667,
-        lifted_per_object_ci95=(0.2077, 0.9385), abstention_rate=0.0, abstention_ci95=(0.0, 0.5615), attempts=4,
-        successes=2, success_rate=0.5, success_rate_ci95=(0.15, 0.85), attempts_per_lifted=2.0, knocked_off=1,
-        graspable_rate=1.0, graspable_ci95=(0.4385, 1.0), normalised_first_attempt=0.6667)
+        objects=4, first_attempt_success_rate=0.5, first_attempt_ci95=(0.15, 0.85), lifted_per_object=0.5,
+        lifted_per_object_ci95=(0.15, 0.85), abstention_rate=0.0, abstention_ci95=(0.0, 0.4899), attempts=5,
+        successes=2, success_rate=0.4, success_rate_ci95=(0.1176, 0.7693), attempts_per_lifted=2.5, knocked_off=1,
+        graspable_rate=0.75, graspable_ci95=(0.3006, 0.9544), normalised_first_attempt=0.6667)
     assert report.by_category["standing"] == Rates(
         objects=2, first_attempt_success_rate=0.0, first_attempt_ci95=(0.0, 0.6576), lifted_per_object=0.5,
         lifted_per_object_ci95=(0.0945, 0.9055), abstention_rate=0.5, abstention_ci95=(0.0945, 0.9055), attempts=2,
@@ -144,7 +146,7 @@ def test_a_report_of_hand_made_scenes_pins_every_figure():
         "executor": LatencySummary(p50=100.0, p95=100.0, max=100.0),
         "total": LatencySummary(p50=3.0, p95=3.9, max=4.0),
     }
-    assert report.peak_rss_mb == 123456.7  # the largest worker's, above this process's own
+    assert report.peak_rss_mb == 123456.8  # the largest worker's (above this process's own), to 0.1 MB
     assert (report.wall_time_s, report.cpu_time_s) == (12.35, 7.89)
 
 
