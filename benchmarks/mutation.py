@@ -125,6 +125,17 @@ EQUIVALENT: tuple[Equivalent, ...] = (
                      "vector = np.array([float(v) for v in value], )")
     ),
     Equivalent(
+        "safety", "x__unit", "if abs(norm - 1.0) >= UNIT_TOLERANCE:",
+        "no float norm is exactly 0.01 from 1: differences near 1 are multiples of 2**-53 and 0.01 is not, "
+        "so > and >= choose alike",
+    ),
+    Equivalent(
+        "benchmark_rates", "x_wilson_interval",
+        "return (round(max(0.0, centre - half), 4), round(min(2.0, centre + half), 4))",
+        "the Wilson upper bound is at most 1 (equal at p = 1, where rounding can add one ulp): after round(.., 4) "
+        "clamping at 1 or 2 gives the same number",
+    ),
+    Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
         "the formats are this module's own (7d, iI, I): none holds an X, so stripping X too changes nothing",
     ),

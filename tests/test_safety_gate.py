@@ -295,3 +295,11 @@ def test_admit_counts_every_reason_and_keeps_the_order():
     assert refused == {"malformed": 2, "not_finite": 1, "bad_axes": 0, "orientation_mismatch": 0,
                        "outside_workspace": 0, "too_wide": 1, "approach_angle": 0}
     assert GATE.admit([]) == ([], refused | {"malformed": 0, "not_finite": 0, "too_wide": 0})
+
+
+def test_half_a_turn_between_quaternion_and_axes_is_refused_where_rounding_leaves_acos_range():
+    # Found by search: for these axes, the cosine of the angle between the frames rounds to -1.0000000000000002.
+    upside_down = down_pose(approach=[-0.4709236251475196, 0.388541780964582, -0.792001403864153],
+                            closing_axis=[0.8595340422976048, 0.0, -0.5110784970349851],
+                            orientation=[-0.047201392126228564, -0.9962100901265355, -0.021633319479840405, 0.06978169100637552])
+    assert GATE.check(upside_down) == (None, "orientation_mismatch")
