@@ -136,6 +136,10 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "clamping at 1 or 2 gives the same number",
     ),
     Equivalent(
+        "safety", "xǁSafetyGateǁ_rebuild", "extras = json.loads(json.dumps(extras, allow_nan=None))",
+        "json.dumps reads allow_nan by truth: None refuses NaN as False does",
+    ),
+    Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
         "the formats are this module's own (7d, iI, I): none holds an X, so stripping X too changes nothing",
     ),

@@ -186,6 +186,11 @@ def test_encode_writes_little_endian_whatever_the_input_byte_order():
         ([1, 2], "malformed header: header: Input should be an object (got list; types are not coerced)", None),
         (header_dict(frame_id="seven"), "malformed header: frame_id: Input should be a valid integer "
                                         '(got "seven"; types are not coerced)', None),
+        # the offending value is quoted up to 40 characters, then cut to 37 and "..."
+        (header_dict(frame_id="x" * 38), "malformed header: frame_id: Input should be a valid integer "
+                                         f'(got "{"x" * 38}"; types are not coerced)', None),
+        (header_dict(frame_id="y" * 39), "malformed header: frame_id: Input should be a valid integer "
+                                         f'(got "{"y" * 36}...; types are not coerced)', None),
         (header_dict(width=0, height=0), "malformed header: width: Input should be greater than 0; "
                                          "height: Input should be greater than 0", 3),
         (header_dict(protocol="grasp-daemon/rgbd/2"), "malformed header: protocol: Input should be 'grasp-daemon/rgbd/1'", 3),

@@ -303,3 +303,12 @@ def test_half_a_turn_between_quaternion_and_axes_is_refused_where_rounding_leave
                             closing_axis=[0.8595340422976048, 0.0, -0.5110784970349851],
                             orientation=[-0.047201392126228564, -0.9962100901265355, -0.021633319479840405, 0.06978169100637552])
     assert GATE.check(upside_down) == (None, "orientation_mismatch")
+
+
+def test_a_wrong_type_is_named_before_the_geometry_and_missing_extras_are_none():
+    for wrong_type in (down_pose(detector=7, approach=[0.0, 0.0, -2.0]), down_pose(extras=[1], approach=[0.0, 0.0, -2.0])):
+        assert GATE.check(wrong_type) == (None, "malformed")  # not bad_axes: the first failing check counts
+    bare = down_pose(extras={"a": 1})
+    del bare.__dict__["extras"]  # as a detector may build it: model_construct's default gone too
+    safe, reason = GATE.check(bare)
+    assert reason is None and safe.extras == {}
