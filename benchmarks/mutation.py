@@ -140,6 +140,12 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "json.dumps reads allow_nan by truth: None refuses NaN as False does",
     ),
     Equivalent(
+        "safety", "xǁSafetyGateǁ_rebuild",
+        "if _rotation_angle_deg(matrix_from_quaternion(quaternion), axes) >= ORIENTATION_TOLERANCE_DEG:",
+        "no float cosine c gives degrees(acos(c)) == 1.0 exactly (none of the 4000 floats around cos 1 degree "
+        "does), so the angle is never equal to the tolerance and > and >= choose alike",
+    ),
+    Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
         "the formats are this module's own (7d, iI, I): none holds an X, so stripping X too changes nothing",
     ),

@@ -229,3 +229,12 @@ def test_daemon_reports_one_byte_short_or_long_as_bad_frame_and_answers_the_exac
     assert "truncated payload" in short["message"] and "payload longer than its header says" in long["message"]
     assert message["frame_id"] == 5 and len(message["poses"]) == 1
     assert running.errors.drain() == []
+
+
+@pytest.mark.parametrize("frame_id, reported", [(0, 0), (2**63 - 1, 2**63 - 1), (2**63, None), (-1, None), (True, None)])
+def test_a_bad_header_names_its_frame_id_only_when_it_is_an_int64_frame_id(frame_id, reported):
+    head = json.dumps(header_dict(frame_id=frame_id, width=0)).encode()  # bad for the width either way
+    with pytest.raises(FrameError) as caught:
+        decode_frame(b"GDF1" + struct.pack("<I", len(head)) + head)
+    assert caught.value.frame_id == reported
+    assert "width: Input should be greater than 0" in caught.value.problem

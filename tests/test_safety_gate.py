@@ -277,6 +277,7 @@ def test_axes_may_be_off_perpendicular_by_0_05_and_leave_exactly_perpendicular()
         safe, reason = GATE.check(tilted_closing(dot))
         assert reason is None and safe.closing_axis == [1.0, 0.0, 0.0] and safe.orientation == down_pose().orientation
     assert GATE.check(tilted_closing(0.0499, scale=1.009))[1] is None  # the bound is on the unit axes' product
+    assert GATE.check(tilted_closing(0.05))[1] is None  # a product of exactly 0.05 is within the bound
     for dot in (0.051, -0.051):
         assert GATE.check(tilted_closing(dot)) == (None, "bad_axes")
 
