@@ -106,7 +106,7 @@ EQUIVALENT: tuple[Equivalent, ...] = (
     ),
     Equivalent(
         "protocol", "x_decode_header",
-        'raw = json.loads(payload[PREFIX.size : end].decode("UTF-8"))',
+        'text = header_bytes.decode("UTF-8")',
         "Python's codec names are case-insensitive: the same decoder",
     ),
     Equivalent(
@@ -144,6 +144,17 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "if _rotation_angle_deg(matrix_from_quaternion(quaternion), axes) >= ORIENTATION_TOLERANCE_DEG:",
         "no float cosine c gives degrees(acos(c)) == 1.0 exactly (none of the 4000 floats around cos 1 degree "
         "does), so the angle is never equal to the tolerance and > and >= choose alike",
+    ),
+    *(
+        Equivalent(
+            "protocol", "x__describe_validation", line,
+            "no field of a frame header (nor of its scene) is a plain dict: intrinsics and scene are models, "
+            "whose wrong type is model_type, so the dict_type entry is never matched",
+        )
+        for line in ('elif item["type"] in ("int_type", "float_type", "bool_type", "string_type", "list_type", '
+                     '"XXdict_typeXX", "model_type"):',
+                     'elif item["type"] in ("int_type", "float_type", "bool_type", "string_type", "list_type", '
+                     '"DICT_TYPE", "model_type"):')
     ),
     Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',

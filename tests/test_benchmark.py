@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import resource
 
 import numpy as np
 import pytest
@@ -153,12 +154,14 @@ def test_a_report_of_hand_made_scenes_pins_every_figure():
 def test_a_report_of_no_scenes_is_zeros_not_a_division_error():
     bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=0, scenario="isolated",
                       objects_per_scene=3)
+    before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
     report = bench._report([], wall_s=0.0, cpu_s=0.0, graspable=None)
+    after_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     assert (report.objects_total, report.objects_per_scene, report.clearance_rate, report.attempts_per_object) == (0, 3, 0.0, 0.0)
     assert (report.first_attempt_success_rate, report.first_attempt_ci95, report.attempts_per_lifted) == (0.0, (0.0, 1.0), None)
     assert report.failures == {"knocked_off_table": 0, "never_proposed": 0} and report.by_category == {}
     assert report.graspable_rate is None and report.latency_ms == {}
-    assert 10.0 < report.peak_rss_mb < 100_000.0  # this process's own peak in MB (ru_maxrss is in kB)
+    assert round(before_mb, 1) <= report.peak_rss_mb <= round(after_mb, 1)  # this process's own peak, in MB
 
 
 def test_scene_seeds_are_fixed_numbers():

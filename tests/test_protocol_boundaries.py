@@ -186,6 +186,17 @@ def test_encode_writes_little_endian_whatever_the_input_byte_order():
         ([1, 2], "malformed header: header: Input should be an object (got list; types are not coerced)", None),
         (header_dict(frame_id="seven"), "malformed header: frame_id: Input should be a valid integer "
                                         '(got "seven"; types are not coerced)', None),
+        # each JSON type a field can have the wrong one of is named with what came
+        (header_dict(intrinsics={"fx": "ten", "fy": 10.0, "cx": 4.0, "cy": 3.0}),
+         'malformed header: intrinsics.fx: Input should be a valid number (got "ten"; types are not coerced)', 3),
+        (header_dict(background="yes"),
+         'malformed header: background: Input should be a valid boolean (got "yes"; types are not coerced)', 3),
+        (header_dict(camera_to_base="eye"),
+         'malformed header: camera_to_base: Input should be a valid array (got "eye"; types are not coerced)', 3),
+        (header_dict(scene={"table_height": 0.6, "objects": [{"name": 5, "urdf": "a", "position": [0, 0, 0],
+                                                              "orientation": [0, 0, 0, 1], "aabb_min": [0, 0, 0],
+                                                              "aabb_max": [1, 1, 1]}]}),
+         "malformed header: scene.objects.0.name: Input should be a valid string (got 5; types are not coerced)", 3),
         # the offending value is quoted up to 40 characters, then cut to 37 and "..."
         (header_dict(frame_id="x" * 38), "malformed header: frame_id: Input should be a valid integer "
                                          f'(got "{"x" * 38}"; types are not coerced)', None),
@@ -238,3 +249,11 @@ def test_a_bad_header_names_its_frame_id_only_when_it_is_an_int64_frame_id(frame
         decode_frame(b"GDF1" + struct.pack("<I", len(head)) + head)
     assert caught.value.frame_id == reported
     assert "width: Input should be greater than 0" in caught.value.problem
+
+
+def test_a_header_that_is_not_utf8_is_named_so():
+    head = b'{"frame_id": "\xff"}'
+    with pytest.raises(FrameError) as caught:
+        decode_frame(b"GDF1" + struct.pack("<I", len(head)) + head)
+    assert (caught.value.problem, caught.value.frame_id) == (
+        "malformed header: not UTF-8 ('utf-8' codec can't decode byte 0xff in position 14: invalid start byte)", None)
