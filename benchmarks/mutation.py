@@ -106,7 +106,7 @@ EQUIVALENT: tuple[Equivalent, ...] = (
     ),
     Equivalent(
         "protocol", "x_decode_header",
-        'raw = json.loads(payload[PREFIX.size : end].decode("UTF-8"))',
+        'text = header_bytes.decode("UTF-8")',
         "Python's codec names are case-insensitive: the same decoder",
     ),
     Equivalent(
@@ -114,6 +114,47 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         "header_bytes = header.model_dump_json(exclude_none=False).encode()",
         'only adds "scene": null when a frame has no scene; the header model reads an absent and a null '
         "scene alike (None), so every decoder following docs/protocol.md gets the same frame",
+    ),
+    *(
+        Equivalent(
+            "safety", "x__vector", line,
+            "the list holds Python floats (float() of each item just before), so numpy makes a float64 array "
+            "whatever dtype says",
+        )
+        for line in ("vector = np.array([float(v) for v in value], dtype=None)",
+                     "vector = np.array([float(v) for v in value], )")
+    ),
+    Equivalent(
+        "safety", "x__unit", "if abs(norm - 1.0) >= UNIT_TOLERANCE:",
+        "no float norm is exactly 0.01 from 1: differences near 1 are multiples of 2**-53 and 0.01 is not, "
+        "so > and >= choose alike",
+    ),
+    Equivalent(
+        "benchmark_rates", "x_wilson_interval",
+        "return (round(max(0.0, centre - half), 4), round(min(2.0, centre + half), 4))",
+        "the Wilson upper bound is at most 1 (equal at p = 1, where rounding can add one ulp): after round(.., 4) "
+        "clamping at 1 or 2 gives the same number",
+    ),
+    Equivalent(
+        "safety", "xǁSafetyGateǁ_rebuild", "extras = json.loads(json.dumps(extras, allow_nan=None))",
+        "json.dumps reads allow_nan by truth: None refuses NaN as False does",
+    ),
+    Equivalent(
+        "safety", "xǁSafetyGateǁ_rebuild",
+        "if _rotation_angle_deg(matrix_from_quaternion(quaternion), axes) >= ORIENTATION_TOLERANCE_DEG:",
+        "no float cosine c gives degrees(acos(c)) == 1.0 exactly (none of the 4000 floats around cos 1 degree "
+        "does), so the angle is never equal to the tolerance and > and >= choose alike",
+    ),
+    *(
+        Equivalent(
+            "protocol", "x__describe_validation", line,
+            "no field of a frame header (nor of its scene) is a plain dict: intrinsics and scene are models, "
+            "whose wrong type is model_type, so the dict_type entry is never matched",
+        )
+        for line in ('elif item["type"] in ("int_type", "float_type", "bool_type", "string_type", "list_type", '
+                     '"XXdict_typeXX", "model_type"):',
+                     'elif item["type"] in ("int_type", "float_type", "bool_type", "string_type", "list_type", '
+                     '"DICT_TYPE", "model_type"):')
     ),
     Equivalent(
         "ros2", "xǁ_CdrWriterǁpack", 'self._align(struct.calcsize("<" + fmt.lstrip("XX0123456789XX")[0]))  # align to the first field',
@@ -145,15 +186,6 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         'return struct.pack("<QQB", sequence, source_time_ns, len(gid)) + gid',
         "the sequence number counts up from 1 and the source time is ns since 1970: both non-negative, "
         "where signed and unsigned 64-bit integers have the same bytes",
-    ),
-    *(
-        Equivalent(
-            "gripper_success_rule", "xǁ_GraspRunǁ_lift", line,
-            "the hold loop has just returned unless the object is touched after the last step, so the "
-            "default of .get() is never used (with hold_time 0 it could be, and the mutant would then "
-            "raise instead of reporting a one-finger hold)",
-        )
-        for line in ("fingers = self._touching().get(name, None)", "fingers = self._touching().get(name, )")
     ),
     Equivalent(
         "gripper_success_rule", "xǁ_GraspRunǁ_lift",
