@@ -4,6 +4,7 @@ same arrays.  Used by datasets and by every shipped model, so it lives in the co
 from __future__ import annotations
 
 import io
+import json
 import zipfile
 from pathlib import Path
 
@@ -25,3 +26,45 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             archive.writestr(info, buffer.getvalue())
+
+
+def check_arrays(arrays: dict[str, np.ndarray], spec: dict[str, tuple[str, int]]) -> None:
+    """Each array named in ``spec`` (name: (dtype kind "i" or "f", number of dimensions)) is there,
+    of that kind and rank, and finite if float; ``ValueError`` names the first that is not."""
+    for name, (kind, ndim) in spec.items():
+        if name not in arrays:
+            raise ValueError(f"no array {name!r}")
+        array = arrays[name]
+        if array.dtype.kind != kind or array.ndim != ndim:
+            raise ValueError(f"{name} is {array.dtype}{array.shape}, expected a {ndim}-d {'integer' if kind == 'i' else 'float'} array")
+        if kind == "f" and not np.all(np.isfinite(array)):
+            raise ValueError(f"{name} holds non-finite values")
+
+
+def read_model_files(
+    path: Path | str, *, label: str, model_format: str, spec: dict[str, tuple[str, int]], error: type[Exception]
+) -> tuple[Path, dict[str, np.ndarray], dict]:
+    """A shipped model's ``.npz`` (checked against ``spec``) and its ``.json`` metadata (whose
+    ``format`` must be ``model_format``).  Every problem raises ``error`` naming ``label`` and the file."""
+    npz_path = Path(path).with_suffix(".npz")
+    json_path = npz_path.with_suffix(".json")
+    for file in (npz_path, json_path):
+        if not file.is_file():
+            raise error(f"{label} {file}: missing")
+    try:
+        metadata = json.loads(json_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{label} {json_path}: not JSON ({exc})") from None
+    if not isinstance(metadata, dict) or metadata.get("format") != model_format:
+        found = metadata.get("format") if isinstance(metadata, dict) else None
+        raise error(f"{label} {json_path}: format is {found!r}, expected {model_format!r}")
+    try:
+        with np.load(npz_path, allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise error(f"{label} {npz_path}: not a readable .npz without pickle ({exc})") from None
+    try:
+        check_arrays(arrays, spec)
+    except ValueError as exc:
+        raise error(f"{label} {npz_path}: {exc}") from None
+    return npz_path, arrays, metadata

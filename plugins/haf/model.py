@@ -9,13 +9,13 @@ feature rectangles inside the window -- and refuses a bad file with
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from grasp_daemon.npz import read_model_files
 from grasp_daemon_plugins.haf.classifier import HafClassifier
 from grasp_daemon_plugins.haf.features import MAX_REGIONS, UNKNOWN_BANDS, FeatureSet, relative_heights
 
@@ -69,22 +69,7 @@ _ARRAYS = {  # name: (dtype kind, number of dimensions)
 
 
 def load_model(path: Path | str = DEFAULT_MODEL) -> HafModel:
-    npz_path = Path(path).with_suffix(".npz")
-    json_path = npz_path.with_suffix(".json")
-    for file in (npz_path, json_path):
-        if not file.is_file():
-            raise ModelError(f"HAF model {file}: missing")
-    try:
-        metadata = json.loads(json_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ModelError(f"HAF model {json_path}: not JSON ({exc})") from None
-    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
-        raise ModelError(f"HAF model {json_path}: format is {metadata.get('format') if isinstance(metadata, dict) else None!r}, expected {FORMAT!r}")
-    try:
-        with np.load(npz_path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelError(f"HAF model {npz_path}: not a readable .npz without pickle ({exc})") from None
+    npz_path, arrays, metadata = read_model_files(path, label="HAF model", model_format=FORMAT, spec=_ARRAYS, error=ModelError)
     try:
         return _build(arrays, metadata)
     except ValueError as exc:
@@ -92,14 +77,6 @@ def load_model(path: Path | str = DEFAULT_MODEL) -> HafModel:
 
 
 def _build(arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> HafModel:
-    for name, (kind, ndim) in _ARRAYS.items():
-        if name not in arrays:
-            raise ValueError(f"no array {name!r}")
-        array = arrays[name]
-        if array.dtype.kind != kind or array.ndim != ndim:
-            raise ValueError(f"{name} is {array.dtype}{array.shape}, expected a {ndim}-d {'integer' if kind == 'i' else 'float'} array")
-        if kind == "f" and not np.all(np.isfinite(array)):
-            raise ValueError(f"{name} holds non-finite values")
     if arrays["rectangles"].shape[1:] != (MAX_REGIONS, 4) or arrays["weights"].shape[1:] != (MAX_REGIONS,):
         raise ValueError(f"rectangles {arrays['rectangles'].shape} / weights {arrays['weights'].shape}, expected (F, 4, 4) / (F, 4)")
     if arrays["bands"].shape[1:] != (6,):

@@ -16,14 +16,13 @@ and the problem.
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from grasp_daemon.npz import write_npz
+from grasp_daemon.npz import read_model_files, write_npz
 from grasp_daemon_plugins.shape_context.depth_profile import FEATURES as DEPTH_FEATURES
 
 FORMAT = "grasp-daemon/shape-context-model/1"
@@ -125,23 +124,7 @@ _ARRAYS = {  # name: (dtype kind, number of dimensions)
 
 
 def load_model(path: Path | str = DEFAULT_MODEL) -> ShapeContextModel:
-    npz_path = Path(path).with_suffix(".npz")
-    json_path = npz_path.with_suffix(".json")
-    for file in (npz_path, json_path):
-        if not file.is_file():
-            raise ModelError(f"shape_context model {file}: missing")
-    try:
-        metadata = json.loads(json_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ModelError(f"shape_context model {json_path}: not JSON ({exc})") from None
-    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
-        found = metadata.get("format") if isinstance(metadata, dict) else None
-        raise ModelError(f"shape_context model {json_path}: format is {found!r}, expected {FORMAT!r}")
-    try:
-        with np.load(npz_path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelError(f"shape_context model {npz_path}: not a readable .npz without pickle ({exc})") from None
+    npz_path, arrays, metadata = read_model_files(path, label="shape_context model", model_format=FORMAT, spec=_ARRAYS, error=ModelError)
     try:
         return _build(arrays, metadata)
     except ValueError as exc:
@@ -149,14 +132,6 @@ def load_model(path: Path | str = DEFAULT_MODEL) -> ShapeContextModel:
 
 
 def _build(arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> ShapeContextModel:
-    for name, (kind, ndim) in _ARRAYS.items():
-        if name not in arrays:
-            raise ValueError(f"no array {name!r}")
-        array = arrays[name]
-        if array.dtype.kind != kind or array.ndim != ndim:
-            raise ValueError(f"{name} is {array.dtype}{array.shape}, expected a {ndim}-d {'integer' if kind == 'i' else 'float'} array")
-        if kind == "f" and not np.all(np.isfinite(array)):
-            raise ValueError(f"{name} holds non-finite values")
     classes, groups, points = metadata.get("classes"), metadata.get("groups"), metadata.get("outline_points")
     if not isinstance(classes, list) or len(classes) < 2 or not all(isinstance(c, str) and c for c in classes) or len(set(classes)) != len(classes):
         raise ValueError(f"metadata classes must be two or more distinct names, got {classes!r}")
