@@ -83,7 +83,7 @@ TARGETS = {
     ),
     "ros2": Target(
         "grasp_daemon/ros2.py",
-        ("tests/test_ros2.py",),
+        ("tests/test_ros2.py", "tests/test_ros2_messages.py"),
     ),
 }
 
@@ -246,7 +246,7 @@ def mutmut_config(target: Target) -> str:
         source_paths = ["grasp_daemon/"]
         only_mutate = [{json.dumps(target.source)}]
         # mutmut runs the tests inside mutants/: what they read besides the code must be there too
-        also_copy = ["config/", "docs/"]
+        also_copy = ["config/", "docs/", "ros2/"]
         pytest_add_cli_args_test_selection = {json.dumps(list(target.tests))}
         pytest_add_cli_args = {json.dumps(pytest_args)}
         # Zenoh and PyBullet sessions opened while mutmut collects its stats must not be forked.
