@@ -23,7 +23,7 @@ import time
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from grasp_daemon.ros2_discovery import Ros2Node
+from grasp_daemon.ros2_discovery import Ros2Node, check_topic_name
 from grasp_daemon.ros2_messages import GRASP_ARRAY_TYPE, GraspMessageEncoder, message_type, ros_time
 from grasp_daemon.types import GraspMessage, GraspPose
 
@@ -45,9 +45,7 @@ class Ros2Settings(BaseModel):
     @field_validator("grasps_topic", "poses_topic", "best_topic")
     @classmethod
     def _topic(cls, value: str) -> str:
-        if not value.startswith("/") or value.endswith("/") or "//" in value or " " in value:
-            raise ValueError(f"{value!r} is not a fully qualified ROS topic name like /grasp_daemon/best_grasp")
-        return value
+        return check_topic_name(value)
 
 
 def topic_key(domain_id: int, topic: str, message_type: tuple[str, str]) -> str:

@@ -72,6 +72,13 @@ SENSOR_QOS = QosProfile(reliability=BEST_EFFORT, depth=5)
 DEFAULT_QOS = QosProfile()
 
 
+def check_topic_name(value: str) -> str:
+    """A config's topic must be fully qualified (``/a/b``): rmw_zenoh keys and tokens carry it as written."""
+    if not value.startswith("/") or value.endswith("/") or "//" in value or " " in value:
+        raise ValueError(f"{value!r} is not a fully qualified ROS topic name like /camera/color/image_raw")
+    return value
+
+
 def mangle(name: str) -> str:
     return name.replace("/", "%")
 

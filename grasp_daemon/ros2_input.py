@@ -22,7 +22,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from grasp_daemon.protocol import FrameError, describe_validation, frame_from_images
-from grasp_daemon.ros2_discovery import Ros2Node
+from grasp_daemon.ros2_discovery import Ros2Node, check_topic_name
 from grasp_daemon.ros2_messages import dds_type_name, message_type, typestore
 from grasp_daemon.types import Frame, FrameHeader, Intrinsics, check_camera_to_base
 
@@ -53,9 +53,7 @@ class Ros2InputSettings(BaseModel):
     @field_validator("color_topic", "depth_topic", "info_topic")
     @classmethod
     def _topic(cls, value: str) -> str:
-        if not value.startswith("/") or value.endswith("/") or "//" in value or " " in value:
-            raise ValueError(f"{value!r} is not a fully qualified ROS topic name like /camera/color/image_raw")
-        return value
+        return check_topic_name(value)
 
     @field_validator("camera_to_base")
     @classmethod
