@@ -167,14 +167,14 @@ EQUIVALENT: tuple[Equivalent, ...] = (
         )
         for function, line in (
             ("xǁ_CdrWriterǁstring", 'self.pack("i", len(encoded))'),
-            ("xǁ_CdrWriterǁheader", 'self.pack("ii", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)'),
+            ("xǁ_CdrWriterǁheader", 'self.pack("ii", *ros_time(stamp_ns))  # refuses stamps past 2038 instead of wrapping'),
             ("x_pose_array_cdr", 'writer.pack("i", len(poses))'),
         )
     ),
     Equivalent(
-        "ros2", "xǁ_CdrWriterǁheader", 'self.pack("II", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)',
+        "ros2", "xǁ_CdrWriterǁheader", 'self.pack("II", *ros_time(stamp_ns))  # refuses stamps past 2038 instead of wrapping',
         "builtin_interfaces/Time.sec as uint32 instead of int32: the same bytes for every stamp from 1970 "
-        "(stamps are >= 0) to 2038, when int32 runs out",
+        "(stamps are >= 0) to 2038, and ros_time refuses every later one before it is packed",
     ),
     Equivalent(
         "ros2", "x_rmw_attachment",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import queue
 import re
 import xml.etree.ElementTree as ElementTree
 
@@ -91,3 +92,19 @@ def test_the_daemon_reports_a_2040_frame_it_cannot_send_to_ros2_and_still_answer
     assert (error["kind"], error["frame_id"], error["stage"]) == ("stage_failed", 1, "ros2 output")
     assert "2208988800 does not fit builtin_interfaces/Time's int32" in error["message"]
     assert len(send_and_wait(running, render([SMALL_BOX], frame_id=2))["poses"]) == 1
+
+
+def test_the_daemon_publishes_grasp_arrays_on_its_domain_and_topic(start_daemon):
+    running = start_daemon(ros2={"enabled": True, "domain_id": 5, "grasps_topic": "/robot/grasp_array"})
+    dds_type, type_hash = message_type(GRASP_ARRAY_TYPE)
+    arrays = queue.Queue()
+    subscriber = running.session.declare_subscriber(f"5/robot/grasp_array/{dds_type}/{type_hash}", arrays.put)
+    learn_background(running)
+    message = send_and_wait(running, render([SMALL_BOX], frame_id=1))
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for name in ("Grasp", "GraspArray"):
+        store.register(get_types_from_msg((PACKAGE / "msg" / f"{name}.msg").read_text(), f"grasp_daemon_msgs/msg/{name}"))
+    decoded = [store.deserialize_cdr(arrays.get(timeout=10).payload.to_bytes(), GRASP_ARRAY_TYPE) for _ in range(2)]
+    assert [len(d.grasps) for d in decoded] == [0, 1]  # the background frame, then frame 1
+    assert [(g.width, g.score) for g in decoded[1].grasps] == [(p["width"], p["score"]) for p in message["poses"]]
+    subscriber.undeclare()
