@@ -33,6 +33,8 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--segmenter", default="convexity", help="segmentation plugin before the detector")
     parser.add_argument("--num-samples", type=int, help="override the detector's num_samples")
+    parser.add_argument("--model", default="default",
+                        help="grasp classifier as in params (default: the shipped one, as config/agile.yaml; none: geometric only)")
     parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -43,7 +45,9 @@ def main() -> None:
     segmenter_spec = stages[("segmentation", args.segmenter)].spec
     detector_spec = stages[("detector", "agile")].spec
     segmenter = segmenter_spec.factory(segmenter_spec.params())
-    overrides = {} if args.num_samples is None else {"num_samples": args.num_samples}
+    overrides = {"model": None if args.model == "none" else args.model}
+    if args.num_samples is not None:
+        overrides["num_samples"] = args.num_samples
     detector_params = detector_spec.params(**overrides)
     detector = detector_spec.factory(detector_params)
     camera = CameraSpec(width=args.width, height=args.height)
