@@ -22,7 +22,7 @@ keys:
   alive: grasp_daemon/alive
 
 background: mog2
-segmentation: tabletop
+segmentation: convexity   # separates touching objects, which tabletop merges (docs/benchmarks.md, ## rectangle)
 classifier: none        # or shape_context: labels each object (cup, bowl, plate, bottle, box)
 detector: rectangle
 executor: publish
