@@ -115,6 +115,7 @@ class BenchmarkReport(BaseModel):
     sorting_ci95: tuple[float, float] | None = None
     sorted_right: int | None = None
     sorted_lifted: int | None = None
+    failed_scenes: dict[int, str] = {}  # scene seed -> the error that stopped it; its objects are not counted
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -157,6 +158,7 @@ class SceneOutcome:
     latency: dict[str, list[float]] = field(default_factory=dict)
     cpu_time_s: float = 0.0
     peak_rss_mb: float = 0.0
+    error: str = ""  # why the scene could not be cleared (then it places no objects)
 
 
 def target_object(pose: GraspPose, perceived: PipelineResult, labels: np.ndarray, names: tuple[str, ...]) -> str | None:
@@ -288,6 +290,15 @@ def clear_table(job: SceneJob) -> SceneOutcome:
     return outcome
 
 
+def clear_table_or_record_error(job: SceneJob) -> SceneOutcome:
+    """``clear_table``, but a scene that raises is recorded (its seed and the error) instead of ending the run:
+    one bad scene must not throw away the hundreds already cleared."""
+    try:
+        return clear_table(job)
+    except Exception as error:  # any failure of the simulator or a stage in this one scene
+        return SceneOutcome(job.scene_seed, {}, error=f"{type(error).__name__}: {error}")
+
+
 def run_jobs(function, jobs: list, workers: int, progress: bool, desc: str) -> list:
     """``function`` over ``jobs`` in ``workers`` spawned processes (as ``dataset generate``), in job order."""
     results = []
@@ -334,14 +345,15 @@ class Benchmark:
     def run(self, progress: bool = False, graspable: dict[int, dict[str, bool]] | None = None) -> BenchmarkReport:
         """Clear every scene; ``graspable`` (scene seed -> object -> verdict) adds the normalised figures."""
         started, cpu_started = time.monotonic(), time.process_time()
-        outcomes = run_jobs(clear_table, self.jobs(), self.workers, progress,
+        outcomes = run_jobs(clear_table_or_record_error, self.jobs(), self.workers, progress,
                             f"benchmark {self.config.detector} {self.scenario}")
         cpu_s = time.process_time() - cpu_started + (sum(o.cpu_time_s for o in outcomes) if self.workers > 1 else 0.0)
         return self._report(outcomes, time.monotonic() - started, cpu_s, graspable)
 
     def _report(self, outcomes: list[SceneOutcome], wall_s: float, cpu_s: float,
                 graspable: dict[int, dict[str, bool]] | None) -> BenchmarkReport:
-        placed = [(outcome.scene_seed, obj) for outcome in outcomes for obj in outcome.objects.values()]
+        ran = [outcome for outcome in outcomes if not outcome.error]
+        placed = [(outcome.scene_seed, obj) for outcome in ran for obj in outcome.objects.values()]
         reasons = [reason for outcome in outcomes for reason in outcome.attempt_reasons]
         failures = Counter(reason for reason in reasons if reason != "lifted")
         failures["never_proposed"] = sum(not obj.proposed for _, obj in placed)
@@ -383,7 +395,7 @@ class Benchmark:
             abstention_ci95=overall.abstention_ci95,
             success_rate=overall.success_rate,
             success_rate_ci95=overall.success_rate_ci95,
-            clearance_rate=round(sum(o.cleared for o in outcomes) / len(outcomes), 4) if outcomes else 0.0,
+            clearance_rate=round(sum(o.cleared for o in ran) / len(ran), 4) if ran else 0.0,
             attempts_per_object=round(overall.attempts / objects_total, 3) if objects_total else 0.0,
             attempts_per_lifted=overall.attempts_per_lifted,
             knocked_off=overall.knocked_off,
@@ -397,6 +409,7 @@ class Benchmark:
             workers=self.workers,
             wall_time_s=round(wall_s, 2),
             cpu_time_s=round(cpu_s, 2),
+            failed_scenes={outcome.scene_seed: outcome.error for outcome in outcomes if outcome.error},
             **sorting,
         )
 
@@ -543,6 +556,9 @@ def format_table(report: BenchmarkReport) -> str:
         ("attempts per lifted", "—" if report.attempts_per_lifted is None else f"{report.attempts_per_lifted:.2f}"),
         ("failures", ", ".join(f"{k} {v}" for k, v in report.failures.items() if v) or "none"),
     ]
+    if report.failed_scenes:
+        rows.append(("scenes that failed", f"{len(report.failed_scenes)} of {report.scenes}, not counted: "
+                     + "; ".join(f"seed {seed}: {error}" for seed, error in report.failed_scenes.items())))
     if report.sorting_accuracy is not None:
         rows.append(("sorted into right bin", f"{report.sorting_accuracy:.1%}{_interval(report.sorting_ci95)}: "
                                                f"{report.sorted_right} of {report.sorted_lifted} lifted"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import resource
 
@@ -17,10 +18,13 @@ from grasp_daemon.benchmark import (
     ObjectOutcome,
     Rates,
     SceneOutcome,
+    clear_table_or_record_error,
+    format_table,
     graspable_ceiling,
     object_rates,
     record_attempt,
     replace_docs_section,
+    run_jobs,
     scene_seeds,
     wilson_interval,
 )
@@ -291,3 +295,17 @@ def test_blind_detector_closes_fully_open_top_down_along_seeded_directions():
     assert [p.closing_axis for p in poses[0]] == [p.closing_axis for p in poses[1]]
     angles = {round(float(np.arctan2(p.closing_axis[1], p.closing_axis[0])) % np.pi, 3) for p in poses[0]}
     assert len(angles) == 3  # one random direction per segment, not one for all
+
+
+def test_a_scene_that_raises_is_reported_by_seed_and_the_other_scenes_still_count():
+    """One bad scene in a long run must not throw away the scenes already cleared."""
+    bench = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=2, seed=5,
+                      max_attempts=1, scenario="isolated")
+    good, bad = bench.jobs()
+    bad = dataclasses.replace(bad, scenario="crowded")  # a scene the simulator cannot build
+    outcomes = run_jobs(clear_table_or_record_error, [good, bad], workers=1, progress=False, desc="")
+    report = bench._report(outcomes, wall_s=1.0, cpu_s=1.0, graspable=None)
+    assert report.objects_total == 1  # the isolated scene that ran
+    assert list(report.failed_scenes) == [bad.scene_seed]
+    assert "crowded" in report.failed_scenes[bad.scene_seed]
+    assert f"seed {bad.scene_seed}: " in format_table(report) and "1 of 2, not counted" in format_table(report)
