@@ -61,6 +61,10 @@ params:
       centre_on_object: true    # fingers centred on the object's points between them
       check_collisions: true    # drop poses whose hand would meet a scene point on the way down
       collision_clearance_m: 0.003
+      hidden_sides: true        # objects solid inside their footprint hull, table to top (their unseen back)
+      hidden_spacing_m: 0.005
+      below_widest: true        # fingertips at least just below where the object is widest between them
+      narrow_first_m: 0.005     # rectangles closing across the narrowest footprint (within this, m) are tried first
 
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m

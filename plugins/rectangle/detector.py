@@ -17,11 +17,16 @@ from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
-from grasp_daemon_plugins.rectangle.hand import HAND_REACH_M, hand_collides
+from grasp_daemon_plugins.rectangle.hand import FINGER_LENGTH_M, HAND_REACH_M, hand_collides, hidden_walls
 from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
 
 DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
 MIN_SEGMENT_PIXELS = 20
+# below_widest: the object's profile in the fingers' band is taken in levels this thick (m);
+# levels within WIDEST_TOLERANCE_M of the widest count as widest.
+WIDEST_LEVEL_M = 0.005
+WIDEST_TOLERANCE_M = 0.002
+PALM_CLEARANCE_M = 0.005  # the palm's face stays this far above the object's top
 # Where _pose samples a rectangle's middle strip: a 7 × 7 grid, as fractions of its opening
 # (across the middle third) and of its plate length.
 _SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7),
@@ -69,6 +74,16 @@ class RectangleParams(StageParams):
     check_collisions: bool = Field(default=True, description="drop poses whose hand (palm and fingers, swept down "
                                                              "the approach) would meet a point of the scene")
     collision_clearance_m: float = Field(default=0.003, ge=0, description="the hand's boxes are grown by this, m")
+    hidden_sides: bool = Field(default=True, description="take each object as solid inside its footprint's convex "
+                                                         "hull, from the table to its top: the fingers' opening and "
+                                                         "the hand check then respect its unseen back")
+    hidden_spacing_m: float = Field(default=0.005, gt=0, description="hidden_sides: spacing of the walls' points, m")
+    below_widest: bool = Field(default=True, description="approach down: the fingertips go at least to just "
+                                                         "below the level where the object is widest between them")
+    narrow_first_m: float | None = Field(
+        default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
+                                         "wider than its narrowest (over the rectangles found) are tried first, in "
+                                         "the model's order; null: the model's order only")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -121,6 +136,56 @@ class _Heights:
         return np.where(z > 0, height, 0.0)
 
 
+def _closing_directions(rects: list[FoundRectangle], depth_m: float, intrinsics: Intrinsics,
+                        camera_to_base: np.ndarray) -> np.ndarray:
+    """(R, 2) unit base-frame x, y directions of the rectangles' closing axes, seen at ``depth_m``
+    (straight down, a grasp closes along the horizontal part of its image direction)."""
+    centres = np.array([rect.centre for rect in rects], dtype=np.float64)
+    angles = np.array([rect.angle for rect in rects])
+    steps = 10.0 * np.column_stack([np.cos(angles), np.sin(angles)])  # px: any length works, the pinhole is linear
+    pixels = np.concatenate([centres - steps, centres + steps])
+    camera = np.column_stack([(pixels[:, 0] - intrinsics.cx) / intrinsics.fx * depth_m,
+                              (pixels[:, 1] - intrinsics.cy) / intrinsics.fy * depth_m, np.full(len(pixels), depth_m)])
+    base = transform_points(camera_to_base, camera)
+    directions = base[len(rects):, :2] - base[:len(rects), :2]
+    return directions / np.maximum(np.linalg.norm(directions, axis=1, keepdims=True), 1e-12)
+
+
+def narrow_first(directions: np.ndarray, footprint_xy: np.ndarray, tolerance: float) -> list[int]:
+    """Indices of the rectangles (their closing ``directions``, (R, 2) unit vectors), those whose
+    fingers close across the object's footprint (its points' x, y) where it is at most
+    ``tolerance`` wider than along the narrowest of them first, each group in the given order.
+
+    The gripper opens 8 cm and most objects are 6-7.5 cm across at their narrowest: closing
+    across a wider direction leaves the fingers little room for what the camera cannot see and
+    squeezes the object where it slips more often."""
+    extents = np.ptp(footprint_xy @ directions.T, axis=0)
+    narrow = extents <= extents.min() + tolerance
+    return [int(i) for i in np.flatnonzero(narrow)] + [int(i) for i in np.flatnonzero(~narrow)]
+
+
+def depth_below_widest(points: np.ndarray, surface: np.ndarray, closing: np.ndarray, band_m: float) -> float:
+    """How far below ``surface`` (m, straight down) fingertips must go to pass the level where
+    the object's ``points``, in the fingers' band (``band_m`` wide across the horizontal
+    ``closing`` axis), are widest along ``closing``: fingers closing there meet faces that stand
+    upright, not the slopes of a top that narrows (which squeeze the object out of the grasp).
+    The object is cut in levels ``WIDEST_LEVEL_M`` thick; the highest level within
+    ``WIDEST_TOLERANCE_M`` of the widest counts, so the fingers bite no deeper than that needs."""
+    relative = points - surface
+    side = np.array([-closing[1], closing[0], 0.0])
+    in_band = np.abs(relative @ side) <= band_m / 2
+    along, depth = relative[in_band] @ closing, -relative[in_band, 2]
+    if len(along) < 2:
+        return 0.0
+    level = np.floor(np.maximum(depth, 0.0) / WIDEST_LEVEL_M).astype(int)
+    low, high = np.full(level.max() + 1, np.inf), np.full(level.max() + 1, -np.inf)
+    np.minimum.at(low, level, along)
+    np.maximum.at(high, level, along)
+    extent = high - low  # -inf where a level has no point
+    widest = int(np.flatnonzero(extent >= extent.max() - WIDEST_TOLERANCE_M)[0])
+    return (widest + 1) * WIDEST_LEVEL_M
+
+
 def load_model(name: str) -> RectangleModel:
     return RectangleModel.load(DEFAULT_MODEL if name == "default" else Path(name))
 
@@ -164,6 +229,11 @@ class RectangleDetector(Detector):
                 table_height[valid] = table.height_of(xyz[valid])
         color = frame.color[window.rows, window.cols]
         scene_points = inputs.segmentation.scene.points
+        walls = {segment.segment_id: (hidden_walls(segment.points, table, self.params.hidden_spacing_m)
+                                      if self.params.hidden_sides else np.zeros((0, 3)))
+                 for segment in inputs.segmentation.segments}
+        if walls:
+            scene_points = np.concatenate([scene_points, *walls.values()])
         poses = []
         for segment in segments:
             floor_z = None if table is not None else float(segment.points[:, 2].min())
@@ -184,22 +254,31 @@ class RectangleDetector(Detector):
             nearby = scene_points[np.linalg.norm(scene_points[:, :2] - centre_xy, axis=1) <= reach]
             rows, cols = np.nonzero(mask)
             object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
+            found = [replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo)) for rect in found]  # full image
+            order = list(range(len(found)))
+            if self.params.narrow_first_m is not None and len(found) > 1:
+                directions = _closing_directions(found, depth_m, intrinsics, frame.camera_to_base)
+                order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
             kept = 0
-            for rank, rect in enumerate(found):
-                rect = replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo))  # to full-image pixels
-                pose = self._pose(rect, rank, counts, segment, inputs, heights, floor_z, object_height, nearby)
+            for rank in order:
+                rect = found[rank]
+                pose = self._pose(rect, rank, counts, segment, walls[segment.segment_id], inputs, heights, floor_z,
+                                  object_height, nearby)
                 if pose is not None:
+                    if kept:  # tried after the segment's earlier poses, so never ranked above them
+                        pose = pose.model_copy(update={"score": min(pose.score, poses[-1].score)})
                     poses.append(pose)
                     kept += 1
                     if kept == self.params.top_k:
                         break
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
 
-    def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, inputs: DetectionInput,
-              heights: "_Heights", floor_z: float | None, object_height: float,
+    def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, walls: np.ndarray,
+              inputs: DetectionInput, heights: "_Heights", floor_z: float | None, object_height: float,
               scene_points: np.ndarray) -> GraspPose | None:
-        """``object_height``: the segment's top above the table (``floor_z`` without a table);
-        ``scene_points``: the scene's points near the segment, for the collision check."""
+        """``walls``: the segment's hidden sides (``hidden_walls``, empty when off); ``object_height``:
+        the segment's top above the table (``floor_z`` without a table); ``scene_points``: the
+        scene's points near the segment (walls included), for the collision check."""
         frame = inputs.frame
         depth = inputs.foreground.depth
         intrinsics = frame.header.intrinsics
@@ -241,12 +320,17 @@ class RectangleDetector(Detector):
         closing_unit = closing_3d / opening
         # Go down into the object by part of the finger depth, but keep the fingertips off the table.
         descend = self.params.grasp_depth * inputs.gripper.finger_depth
+        if self.params.below_widest and mode == "down":
+            # Deeper, but not so deep that the palm meets the object's top.
+            palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
+            descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
+                                                           self.params.finger_band_m), palm_limit))
         descend = max(0.0, min(descend, top_height - self.params.table_clearance))
         position = surface + approach * descend
         # The fingers must clear what of the object stands between them: its points above the
         # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
         # that opens to fit; one that cannot fit in the gripper is dropped.
-        relative = segment.points - position
+        relative = (np.concatenate([segment.points, walls]) if len(walls) else segment.points) - position
         above = relative @ -approach >= -0.005  # at or above the fingertips
         band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
         along = relative[above & band] @ closing_unit
