@@ -30,7 +30,7 @@ def test_narrow_first_puts_the_rectangles_across_the_narrowest_footprint_first_i
 
 def test_the_best_grasp_of_a_box_that_fits_both_ways_closes_across_its_short_side():
     """A 4.5 x 6.5 cm box fits the 8 cm gripper both ways; its best pose closes across the
-    4.5 cm side (within the 15 degree orientation step) with an opening under 6 cm."""
+    4.5 cm side (within the 15 degree orientation step), where the object needs under 6 cm."""
     box = Box(center_xy=(0.55, 0.02), size=(0.065, 0.045, 0.04), yaw_deg=0.0, color=(60, 90, 200))
     frame, foreground, segmentation = segment_scene([box])
     inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
@@ -40,7 +40,7 @@ def test_the_best_grasp_of_a_box_that_fits_both_ways_closes_across_its_short_sid
     assert box_of(segmentation.segments[0], [box]) is box
     across = abs(float(np.dot(np.asarray(best.closing_axis)[:2], box.short_axis[:2])))
     assert across >= math.cos(math.radians(16)), f"closes {math.degrees(math.acos(min(across, 1))):.0f} deg off the short axis"
-    assert best.width < 0.06
+    assert best.extras["opening_from_points"] < 0.06
 
 
 def test_hidden_walls_close_an_objects_footprint_from_the_table_to_its_top():
@@ -77,3 +77,27 @@ def test_the_fingertips_go_below_where_an_object_is_widest_between_them():
     # A wide flange 4 cm down, but beside the band: the box's top level is still the widest.
     flange = np.column_stack([np.linspace(0.42, 0.58, 17), np.full(17, 0.03), np.full(17, 0.635)])
     assert depth_below_widest(np.concatenate([box, flange]), np.array([0.5, 0.0, 0.675]), closing, 0.03) == 0.005
+
+
+def _poses_of(boxes, target, **params):
+    frame, foreground, segmentation = segment_scene(boxes)
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    poses = RectangleDetector(RectangleParams(**params)).detect(inputs)
+    segment_of = {segment.segment_id: box_of(segment, boxes) for segment in segmentation.segments}
+    return [pose for pose in poses if segment_of[pose.segment_id] is target]
+
+
+def test_the_gripper_opens_fully_where_the_scene_leaves_room_and_less_beside_a_neighbour():
+    """A 4.5 cm wide box alone is grasped fully open (8 cm); with a neighbour 3 cm beside it
+    along the closing axis, fully open fingers would land on the neighbour: they open halfway
+    between the fitted width and 8 cm, still clear of it; without open_wide, the fitted width."""
+    box = Box(center_xy=(0.55, 0.0), size=(0.045, 0.10, 0.04), yaw_deg=0.0, color=(200, 40, 40))
+    alone = _poses_of([box], box)
+    assert alone and all(pose.width == GRIPPER.max_opening for pose in alone)
+    neighbour = Box(center_xy=(0.55 + 0.0225 + 0.03 + 0.02, 0.0), size=(0.04, 0.10, 0.05), color=(40, 180, 60))
+    beside = _poses_of([box, neighbour], box)
+    fitted = _poses_of([box, neighbour], box, open_wide=False)
+    assert beside and fitted
+    assert all(abs(pose.closing_axis[0]) > 0.95 for pose in beside)  # across the 4.5 cm side
+    assert all(0.06 < pose.width < GRIPPER.max_opening for pose in beside)
+    assert fitted[0].width < beside[0].width

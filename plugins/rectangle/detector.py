@@ -78,6 +78,8 @@ class RectangleParams(StageParams):
                                                          "hull, from the table to its top: the fingers' opening and "
                                                          "the hand check then respect its unseen back")
     hidden_spacing_m: float = Field(default=0.005, gt=0, description="hidden_sides: spacing of the walls' points, m")
+    open_wide: bool = Field(default=True, description="open the gripper fully if the hand check finds room for it, "
+                                                      "else halfway to the fitted width, else the fitted width")
     below_widest: bool = Field(default=True, description="approach down: the fingertips go at least to just "
                                                          "below the level where the object is widest between them")
     narrow_first_m: float | None = Field(
@@ -345,9 +347,16 @@ class RectangleDetector(Detector):
             if needed + self.params.width_margin > inputs.gripper.max_opening:
                 return None
             width = inputs.gripper.max_opening
-        if self.params.check_collisions and hand_collides(scene_points, position, approach, closing_unit, width,
-                                                           self.params.collision_clearance_m):
-            return None
+        widths = [width]
+        if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
+            widest = inputs.gripper.max_opening
+            widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
+        if self.params.check_collisions:
+            widths = [w for w in widths if not hand_collides(scene_points, position, approach, closing_unit, w,
+                                                             self.params.collision_clearance_m)]
+            if not widths:
+                return None
+        width = widths[0]
         return GraspPose.from_axes(
             position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
