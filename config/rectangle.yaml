@@ -64,7 +64,7 @@ params:
       hidden_sides: true        # objects solid inside their footprint hull, table to top (their unseen back)
       hidden_spacing_m: 0.005
       open_wide: true           # fully open if the hand check finds room, else halfway, else the fitted width
-      below_widest: true        # fingertips at least just below where the object is widest between them
+      below_widest: false       # true: fingertips at least just below where the object is widest between them
       narrow_first_m: 0.005     # rectangles closing across the narrowest footprint (within this, m) are tried first
 
 gripper:                 # detectors and the grasp filter respect these

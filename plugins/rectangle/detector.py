@@ -80,7 +80,7 @@ class RectangleParams(StageParams):
     hidden_spacing_m: float = Field(default=0.005, gt=0, description="hidden_sides: spacing of the walls' points, m")
     open_wide: bool = Field(default=True, description="open the gripper fully if the hand check finds room for it, "
                                                       "else halfway to the fitted width, else the fitted width")
-    below_widest: bool = Field(default=True, description="approach down: the fingertips go at least to just "
+    below_widest: bool = Field(default=False, description="approach down: the fingertips go at least to just "
                                                          "below the level where the object is widest between them")
     narrow_first_m: float | None = Field(
         default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
