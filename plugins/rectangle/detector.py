@@ -17,7 +17,7 @@ from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
-from grasp_daemon_plugins.rectangle.hand import FINGER_LENGTH_M, HAND_REACH_M, hand_collides, hidden_walls
+from grasp_daemon_plugins.rectangle.hand import FINGER_LENGTH_M, HAND_REACH_M, hand_collisions, hidden_walls
 from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
 
 DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
@@ -352,8 +352,9 @@ class RectangleDetector(Detector):
             widest = inputs.gripper.max_opening
             widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
         if self.params.check_collisions:
-            widths = [w for w in widths if not hand_collides(scene_points, position, approach, closing_unit, w,
-                                                             self.params.collision_clearance_m)]
+            collides = hand_collisions(scene_points, position, approach, closing_unit, widths,
+                                       self.params.collision_clearance_m)
+            widths = [w for w, hit in zip(widths, collides) if not hit]
             if not widths:
                 return None
         width = widths[0]

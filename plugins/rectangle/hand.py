@@ -25,11 +25,18 @@ HAND_REACH_M = math.hypot(PALM_HALF_LENGTH_M, PALM_HALF_WIDTH_M) + 0.01
 
 
 def hand_collides(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing: np.ndarray,
-                   width: float, clearance: float) -> bool:
+                  width: float, clearance: float) -> bool:
     """Would the hand, opened to ``width`` and swept along ``approach`` to ``position`` (the
     centre between the fingertips), meet one of the scene's ``points``?  Whatever lies behind
     the fingertips in a finger's footprint, or behind the palm's face in the palm's footprint,
     is on the sweep (the executor's approach is straight along ``approach``)."""
+    return hand_collisions(points, position, approach, closing, [width], clearance)[0]
+
+
+def hand_collisions(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing: np.ndarray,
+                    widths, clearance: float) -> list[bool]:
+    """``hand_collides`` for each of several openings of the same grasp (the points' projections
+    are computed once)."""
     relative = points - position
     behind = relative @ -approach  # distance behind the fingertips, towards the palm
     candidate = behind >= -clearance
@@ -38,11 +45,14 @@ def hand_collides(points: np.ndarray, position: np.ndarray, approach: np.ndarray
     a, c = approach, closing
     side = np.array([a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]])  # a × c
     across = np.abs(relative @ side)
-    in_finger = ((along >= width / 2 - clearance) & (along <= width / 2 + FINGER_THICKNESS_M + clearance)
-                 & (across <= FINGER_PAD_WIDTH_M / 2 + clearance))
     in_palm = ((behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance)
                & (across <= PALM_HALF_WIDTH_M + clearance))
-    return bool((in_finger | in_palm).any())
+    if in_palm.any():
+        return [True] * len(widths)
+    near_finger = across <= FINGER_PAD_WIDTH_M / 2 + clearance
+    along = along[near_finger]
+    return [bool(((along >= width / 2 - clearance) & (along <= width / 2 + FINGER_THICKNESS_M + clearance)).any())
+            for width in widths]
 
 
 def hidden_walls(points: np.ndarray, table: TablePlane | None, spacing: float) -> np.ndarray:
