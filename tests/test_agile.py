@@ -171,3 +171,33 @@ def test_no_hand_closes_on_two_neighbouring_objects_at_once():
         grid = np.stack(np.meshgrid(*(np.linspace(-h, h, 7) for h in half)), axis=-1).reshape(-1, 3)
         between_fingers = np.asarray(pose.position) + (grid - [0, 0, half[2]]) @ rotation.T
         assert not other.contains(between_fingers).any(), f"a hand on one box closes on the other too: {pose}"
+
+
+def way_in(pose, distance, steps=(7, 5, 9)):
+    """Points filling the palm's sweep from ``distance`` back along the approach to the pose."""
+    closing, approach = np.asarray(pose.closing_axis), np.asarray(pose.approach)
+    rotation = np.column_stack([closing, np.cross(approach, closing), approach])
+    back = PARAMS.hand_depth + 0.066 + distance
+    grid = np.stack(np.meshgrid(np.linspace(-PARAMS.palm_length / 2, PARAMS.palm_length / 2, steps[0]),
+                                np.linspace(-PARAMS.palm_height / 2, PARAMS.palm_height / 2, steps[1]),
+                                np.linspace(-back, -PARAMS.hand_depth - 0.005, steps[2])), axis=-1).reshape(-1, 3)
+    return np.asarray(pose.position) + grid @ rotation.T
+
+
+def test_the_hand_comes_in_from_the_pre_grasp_point_without_going_through_a_neighbour():
+    # Two tall boxes 18 cm apart: a tilted hand on the low one comes in from above the tall one,
+    # which lies beyond the hand search's reach from the samples but where the palm starts.
+    tall = Box(center_xy=(0.6, 0.0), size=(0.05, 0.05, 0.16), yaw_deg=0.0)
+    low = Box(center_xy=(0.42, 0.0), size=(0.04, 0.14, 0.10), yaw_deg=0.0, color=(40, 180, 60))
+    frame, foreground, segmentation = segment_scene([tall, low])
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    distance = 0.10
+
+    def through_a_box(poses):
+        return [pose for pose in poses if any(box.contains(way_in(pose, distance)).any() for box in (tall, low))]
+
+    unchecked = AgileDetector(PARAMS.model_copy(update={"approach_distance": 0.0})).detect(inputs)
+    assert through_a_box(unchecked), "the scene must have a hand whose way in is blocked"
+    checked = AgileDetector(PARAMS.model_copy(update={"approach_distance": distance})).detect(inputs)
+    assert len(checked) >= 5
+    assert not through_a_box(checked)

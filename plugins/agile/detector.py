@@ -24,6 +24,7 @@ from .handles import handle_members, one_per_handle
 from .params import AgileParams
 from .preprocess import prepare
 from .score import antipodal_support, hand_scores
+from .sweep import sweep_is_free
 
 
 class AgileDetector(Detector):
@@ -35,6 +36,10 @@ class AgileDetector(Detector):
 
     def hands(self, inputs: DetectionInput) -> list[Hand]:
         """Every collision-free hand hypothesis of the frame."""
+        return self._search(inputs)[0]
+
+    def _search(self, inputs: DetectionInput) -> tuple[list[Hand], np.ndarray]:
+        """The hands and the collision cloud they were checked against."""
         params = self.params
         camera = inputs.frame.camera_to_base[:3, 3]
         # Seeded by the frame id: the same frame gives the same grasps.
@@ -43,7 +48,7 @@ class AgileDetector(Detector):
             inputs.segmentation, params.voxel_size, params.search_radius, params.num_samples, rng, params.wall_spacing
         )
         if len(cloud.samples) == 0:
-            return []
+            return [], cloud.points
         tree = cKDTree(cloud.points)
         frames = local_frames(cloud.samples, tree, cloud.normals, params.frame_radius, camera)
         hands: list[Hand] = []
@@ -64,7 +69,7 @@ class AgileDetector(Detector):
                 params,
                 int(cloud.sample_segments[index]),
             )
-        return hands
+        return hands, cloud.points
 
     def features(self, hands: list[Hand], counts: np.ndarray, handle_sizes: np.ndarray, opening: float) -> np.ndarray:
         return np.array([
@@ -89,7 +94,7 @@ class AgileDetector(Detector):
 
     def detect(self, inputs: DetectionInput) -> list[GraspPose]:
         params = self.params
-        hands = self.hands(inputs)
+        hands, cloud = self._search(inputs)
         if not hands:
             return []
         counts = np.array(
@@ -105,13 +110,17 @@ class AgileDetector(Detector):
         )
         handle_sizes = members.sum(axis=1)
         support = antipodal_support(counts, params.min_antipodal_points)
-        scores = hand_scores(support, handle_sizes, params.handle_full, approaches)
+        scores = hand_scores(support, handle_sizes, params.handle_full, approaches, params.side_tilt_factor,
+                             params.oblique_penalty)
         if self.classifier is not None:
             features = self.features(hands, counts, handle_sizes, inputs.gripper.max_opening)
             scores = scores * self.classifier.predict_proba(features)
         header = inputs.frame.header
         poses = []
-        for index in one_per_handle(scores, members, params.max_grasps):
+        def free_way_in(index: int) -> bool:
+            return sweep_is_free(hands[index], cloud, params)
+
+        for index in one_per_handle(scores, members, params.max_grasps, free_way_in):
             hand = hands[index]
             poses.append(
                 GraspPose.from_axes(

@@ -8,6 +8,8 @@ an isolated hand, often found on noise or an edge, gathers none.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -24,14 +26,17 @@ def handle_members(
     return parallel_axes & parallel_approaches & (off_axis <= distance)
 
 
-def one_per_handle(scores: np.ndarray, members: np.ndarray, limit: int) -> list[int]:
+def one_per_handle(
+    scores: np.ndarray, members: np.ndarray, limit: int, admissible: Callable[[int], bool] = lambda index: True
+) -> list[int]:
     """Indices of the best hand of each handle, best first: the best hand left takes its
-    handle's members out of the running."""
+    handle's members out of the running.  A hand that is not ``admissible`` is passed over
+    (its handle stays open to the others)."""
     order = np.argsort(-scores, kind="stable")
     taken = np.zeros(len(scores), dtype=bool)
     chosen = []
     for index in order:
-        if taken[index]:
+        if taken[index] or not admissible(int(index)):
             continue
         chosen.append(int(index))
         taken |= members[index]

@@ -21,6 +21,11 @@ class AgileParams(StageParams):
     clearance: float = Field(
         default=0.003, ge=0, le=0.02, description="a finger or the palm keeps this far from every point, m"
     )
+    approach_distance: float = Field(
+        default=0.10, ge=0, le=0.5,
+        description="the hand comes in from this far back along the approach (the executor's pre-grasp point); "
+        "its palm and fingers must be free all the way, m",
+    )
     table_clearance: float = Field(default=0.004, ge=0, description="fingertips stay this far above the table plane, m")
     # The search.
     voxel_size: float = Field(default=0.003, gt=0, le=0.05, description="scene cloud voxel, m")
@@ -48,6 +53,12 @@ class AgileParams(StageParams):
     handle_distance: float = Field(default=0.01, gt=0, description="hands in one handle lie this close to its axis, m")
     handle_angle_deg: float = Field(default=20.0, gt=0, le=90, description="and within this angle of its axes")
     handle_full: int = Field(default=5, ge=1, description="a handle with this many hands gets the full handle factor")
+    side_tilt_factor: float = Field(
+        default=0.7, ge=0, le=1, description="score factor of a horizontal approach (1 for straight down; score.py)"
+    )
+    oblique_penalty: float = Field(
+        default=0.0, ge=0, le=1, description="score taken off approaches half-way between top and side, most at 45° (score.py)"
+    )
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
     model: str | None = Field(
         default=None,
