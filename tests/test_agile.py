@@ -201,3 +201,18 @@ def test_the_hand_comes_in_from_the_pre_grasp_point_without_going_through_a_neig
     checked = AgileDetector(PARAMS.model_copy(update={"approach_distance": distance})).detect(inputs)
     assert len(checked) >= 5
     assert not through_a_box(checked)
+
+
+def test_a_hand_from_the_top_of_a_long_box_closes_across_it_at_its_middle():
+    # A flat lid's normals are all alike, so its Darboux axis is noise; top frames take the
+    # footprint's axes instead: straight-down hands close across the short side, centred.
+    bar = Box(center_xy=(0.55, 0.02), size=(0.14, 0.04, 0.04), yaw_deg=30.0)
+    frame, foreground, segmentation = segment_scene([bar])
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    poses = AgileDetector(PARAMS.model_copy(update={"top_normal_deg": 25.0})).detect(inputs)
+    down = [pose for pose in poses if pose.approach[2] < -np.cos(np.radians(5))]
+    assert down, [pose.approach for pose in poses]
+    long_axis = bar.rotation[:, 0]
+    for pose in down:
+        assert abs(np.asarray(pose.closing_axis) @ long_axis) < np.sin(np.radians(10))
+        assert abs((np.asarray(pose.position) - bar.center) @ long_axis) < 0.01

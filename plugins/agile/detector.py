@@ -25,6 +25,7 @@ from .params import AgileParams
 from .preprocess import prepare
 from .score import antipodal_support, hand_scores
 from .sweep import sweep_is_free
+from .top import top_frames
 
 
 class AgileDetector(Detector):
@@ -51,9 +52,15 @@ class AgileDetector(Detector):
             return [], cloud.points
         tree = cKDTree(cloud.points)
         frames = local_frames(cloud.samples, tree, cloud.normals, params.frame_radius, camera)
+        samples = cloud.samples
+        is_top = np.zeros(len(samples), dtype=bool)
+        if params.top_normal_deg > 0:
+            segment_points = {s.segment_id: s.points for s in inputs.segmentation.segments if len(s.points)}
+            samples, frames, is_top = top_frames(samples, frames, cloud.sample_segments, segment_points,
+                                                 params.top_normal_deg)
         hands: list[Hand] = []
-        neighbourhoods = tree.query_ball_point(cloud.samples, params.search_radius)
-        for index, sample in enumerate(cloud.samples):
+        neighbourhoods = tree.query_ball_point(samples, params.search_radius)
+        for index, sample in enumerate(samples):
             if not frames.valid[index]:
                 continue
             near = np.asarray(neighbourhoods[index], dtype=np.int64)
@@ -68,6 +75,7 @@ class AgileDetector(Detector):
                 inputs.gripper.max_opening,
                 params,
                 int(cloud.sample_segments[index]),
+                bool(is_top[index]),
             )
         return hands, cloud.points
 
@@ -111,7 +119,8 @@ class AgileDetector(Detector):
         handle_sizes = members.sum(axis=1)
         support = antipodal_support(counts, params.min_antipodal_points)
         scores = hand_scores(support, handle_sizes, params.handle_full, approaches, params.side_tilt_factor,
-                             params.oblique_penalty)
+                             params.oblique_penalty, np.array([h.bite for h in hands]), params.max_bite,
+                             params.shallow_bite_factor)
         if self.classifier is not None:
             features = self.features(hands, counts, handle_sizes, inputs.gripper.max_opening)
             scores = scores * self.classifier.predict_proba(features)

@@ -36,9 +36,16 @@ class Hand:
     segment_id: int  # the segment the sample was on
 
 
-def rotations(normal: np.ndarray, axis: np.ndarray, binormal: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Approaches and closing axes of the hand turned about ``axis`` over [-90°, 90°)."""
-    angles = np.linspace(-np.pi / 2, np.pi / 2, count, endpoint=False) + (np.pi / (2 * count) if count > 1 else 0)
+def rotations(
+    normal: np.ndarray, axis: np.ndarray, binormal: np.ndarray, count: int, through_normal: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Approaches and closing axes of the hand turned about ``axis`` over [-90°, 90°);
+    ``through_normal``: one of them straight along the normal (a top frame's straight-down grasp)."""
+    angles = np.linspace(-np.pi / 2, np.pi / 2, count, endpoint=False)
+    if through_normal:
+        angles = angles - angles[count // 2]
+    elif count > 1:
+        angles = angles + np.pi / (2 * count)
     cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
     approaches = -(cos * normal + sin * binormal)
     closings = -sin * normal + cos * binormal
@@ -81,9 +88,10 @@ def hands_at_sample(
     max_opening: float,
     params: AgileParams,
     segment_id: int,
+    through_normal: bool = False,
 ) -> list[Hand]:
     normal, axis, binormal = frame
-    approaches, closings = rotations(normal, axis, binormal, params.num_rotations)
+    approaches, closings = rotations(normal, axis, binormal, params.num_rotations, through_normal)
     view = sample - camera_position
     view /= max(np.linalg.norm(view), 1e-12)
     # Not from behind the object (the camera never saw what a hand would meet there), not from below.

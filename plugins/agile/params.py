@@ -36,6 +36,11 @@ class AgileParams(StageParams):
     frame_radius: float = Field(default=0.02, gt=0, le=0.1, description="neighbourhood of the Darboux frame, m")
     search_radius: float = Field(default=0.13, gt=0, le=0.5, description="scene points considered for one sample's hands, m")
     num_rotations: int = Field(default=8, ge=1, le=64, description="hand orientations about the curvature axis")
+    top_normal_deg: float = Field(
+        default=0.0, ge=0, lt=90,
+        description="samples whose normal is this close to straight up take their hand axes from the object's "
+        "footprint and move to its centre line (top.py); 0: Darboux frames everywhere",
+    )
     num_slots: int = Field(default=10, ge=1, le=100, description="finger placements across the closing direction")
     min_closing_points: int = Field(default=10, ge=1, description="points the closing region must hold")
     max_foreign_fraction: float = Field(
@@ -58,6 +63,9 @@ class AgileParams(StageParams):
     )
     oblique_penalty: float = Field(
         default=0.0, ge=0, le=1, description="score taken off approaches half-way between top and side, most at 45° (score.py)"
+    )
+    shallow_bite_factor: float = Field(
+        default=1.0, ge=0, le=1, description="score factor of a bite of nothing, rising to 1 at max_bite (score.py)"
     )
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
     model: str | None = Field(

@@ -1,6 +1,8 @@
 """The score of a hand, in [0, 1]:
 
-    score = (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle) * tilt_factor
+    score = (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle) * tilt_factor * bite_factor
+
+    bite_factor = shallow + (1 - shallow) * min(bite / max_bite, 1)
 
     tilt_factor = (side + (1 - side) * cos(tilt)) * (1 - oblique * sin(2 * tilt) ** 2)
 
@@ -14,6 +16,9 @@
   out (standing objects need it).  ``oblique`` (``oblique_penalty``) takes off most at 45°:
   a hand tilted half-way comes down on an object's top edge, where boxes and cylinders
   slipped out (docs/benchmarks.md, ``## agile``), while straight top and side grasps hold.
+- ``bite``: how far the fingertips reach past the sample; ``shallow`` (``shallow_bite_factor``)
+  is the factor of a bite of nothing.  Fingers that close on the top few millimetres of an
+  object hold its rim or edge and slip out on the lift.
 
 With a classifier (``model`` parameter) the detector multiplies this by its probability
 that the hand lifts the object.
@@ -36,9 +41,16 @@ def tilt_factor(approaches: np.ndarray, side: float, oblique: float) -> np.ndarr
     return (side + (1 - side) * cos_tilt) * (1 - oblique * sin_double**2)
 
 
+def bite_factor(bites: np.ndarray, max_bite: float, shallow: float) -> np.ndarray:
+    """(N,) the bite's factor of the score, 1 at ``max_bite`` and deeper."""
+    return shallow + (1 - shallow) * np.minimum(bites / max_bite, 1.0)
+
+
 def hand_scores(
     antipodal: np.ndarray, handle_sizes: np.ndarray, handle_full: int, approaches: np.ndarray,
-    side: float = 0.7, oblique: float = 0.0,
+    side: float = 0.7, oblique: float = 0.0, bites: np.ndarray | None = None, max_bite: float = 1.0,
+    shallow: float = 1.0,
 ) -> np.ndarray:
     handle = np.minimum(handle_sizes, handle_full) / handle_full
-    return (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle) * tilt_factor(approaches, side, oblique)
+    scores = (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle) * tilt_factor(approaches, side, oblique)
+    return scores if bites is None else scores * bite_factor(bites, max_bite, shallow)
