@@ -5,6 +5,10 @@ by default convexity as in config/agile.yaml; not timed); then the detector runs
 time: robust to the other jobs of a shared machine).  The process is pinned to one core.
 
     .venv/bin/python benchmarks/agile_latency.py --scenes 20 --profile
+
+``--config`` takes the detector's parameters from a daemon config (as the judge runs it);
+``--compare OTHER`` also times the detector of another config, frame by frame interleaved
+with the first on the same inputs, so a loaded machine slows both alike (an A/B).
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ def main() -> None:
     parser.add_argument("--model", default="default",
                         help="grasp classifier as in params (default: the shipped one, as config/agile.yaml; none: geometric only)")
     parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
+    parser.add_argument("--config", help="take agile's parameters from this daemon config (else the defaults)")
+    parser.add_argument("--compare", help="a second config whose agile is timed interleaved with the first")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
@@ -45,11 +51,19 @@ def main() -> None:
     segmenter_spec = stages[("segmentation", args.segmenter)].spec
     detector_spec = stages[("detector", "agile")].spec
     segmenter = segmenter_spec.factory(segmenter_spec.params())
-    overrides = {"model": None if args.model == "none" else args.model}
-    if args.num_samples is not None:
-        overrides["num_samples"] = args.num_samples
-    detector_params = detector_spec.params(**overrides)
-    detector = detector_spec.factory(detector_params)
+    def configured(path: str | None):
+        overrides = {"model": None if args.model == "none" else args.model}
+        if path is not None:
+            from grasp_daemon.config import load_config
+
+            overrides = {**(load_config(path).params.get("detector", {}).get("agile") or {}), **overrides}
+        if args.num_samples is not None:
+            overrides["num_samples"] = args.num_samples
+        params = detector_spec.params(**overrides)
+        return params, detector_spec.factory(params)
+
+    detector_params, detector = configured(args.config)
+    other = configured(args.compare)[1] if args.compare else None
     camera = CameraSpec(width=args.width, height=args.height)
     inputs = []
     for seed in range(args.scenes):
@@ -63,8 +77,12 @@ def main() -> None:
         inputs.append(DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GripperLimits()))
 
     profiler = cProfile.Profile(time.process_time)
-    detector_ms, poses = [], []
+    detector_ms, poses, other_ms = [], [], []
     for detection_input in inputs:
+        if other is not None:
+            started = time.process_time()
+            other.detect(detection_input)
+            other_ms.append((time.process_time() - started) * 1e3)
         started = time.process_time()
         if args.profile:
             profiler.enable()
@@ -75,7 +93,10 @@ def main() -> None:
         poses.append(len(found))
     print(f"agile (num_samples {detector_params.num_samples}, after {args.segmenter}): {args.scenes} scenes x {args.objects_per_scene} objects, "
           f"{args.width}x{args.height}, one core, detector CPU ms p50 {np.percentile(detector_ms, 50):.1f}, "
-          f"p95 {np.percentile(detector_ms, 95):.1f}; {np.mean(poses):.1f} poses per frame")
+          f"p95 {np.percentile(detector_ms, 95):.1f}; {np.mean(poses):.1f} poses per frame"
+          + (f" [{args.config}]" if args.config else ""))
+    if other is not None:
+        print(f"interleaved, {args.compare}: p50 {np.percentile(other_ms, 50):.1f}, p95 {np.percentile(other_ms, 95):.1f}")
     if args.profile:
         report = io.StringIO()
         pstats.Stats(profiler, stream=report).sort_stats("cumulative").print_stats(r"agile|cKDTree|unique", 18)
