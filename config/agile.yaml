@@ -44,8 +44,12 @@ params:
       margin: 0.01
     agile:
       num_samples: 40      # points sampled on the objects
-      num_rotations: 8     # hand orientations about each sample's curvature axis
+      num_rotations: 9     # hand orientations about each sample's curvature axis (odd: one along the normal)
       friction_deg: 20     # friction cone of the antipodal test
+      approach_distance: 0.10   # the hand comes in from this far back (the executor's pre-grasp point), m
+      side_tilt_factor: 0.5     # score factor of a horizontal approach (straight down: 1)
+      oblique_penalty: 0.4      # score taken off approaches half-way between top and side (most at 45°)
+      shallow_bite_factor: 0.6  # score factor of a bite of nothing (1 at max_bite)
       model: default       # the shipped grasp classifier (plugins/agile/models/agile.npz); null: geometric score only
 
 gripper:                 # detectors and the grasp filter respect these

@@ -216,3 +216,24 @@ def test_a_hand_from_the_top_of_a_long_box_closes_across_it_at_its_middle():
     for pose in down:
         assert abs(np.asarray(pose.closing_axis) @ long_axis) < np.sin(np.radians(10))
         assert abs((np.asarray(pose.position) - bar.center) @ long_axis) < 0.01
+
+
+def test_the_score_prefers_top_grasps_marks_down_oblique_ones_and_prefers_deep_bites():
+    # Standing boxes and cylinders slipped out of hands tilted half-way and of shallow bites.
+    from grasp_daemon_plugins.agile.score import hand_scores
+
+    tilts = np.radians([0.0, 90.0, 45.0, 30.0])
+    approaches = np.column_stack([np.sin(tilts), np.zeros(4), -np.cos(tilts)])
+    same = dict(antipodal=np.ones(4), handle_sizes=np.full(4, 5), handle_full=5, params=PARAMS)
+    top, side, oblique, thirty = hand_scores(approaches=approaches, bites=np.full(4, PARAMS.max_bite), **same)
+    assert top == pytest.approx(1.0)
+    assert side == pytest.approx(PARAMS.side_tilt_factor)
+    blend = PARAMS.side_tilt_factor + (1 - PARAMS.side_tilt_factor) * np.cos(np.radians(45))
+    assert oblique == pytest.approx(blend * (1 - PARAMS.oblique_penalty))
+    assert top > oblique and top > side
+    blend = PARAMS.side_tilt_factor + (1 - PARAMS.side_tilt_factor) * np.cos(np.radians(30))
+    assert thirty == pytest.approx(blend * (1 - PARAMS.oblique_penalty * np.sin(np.radians(60)) ** 2))
+    deep, shallow = hand_scores(approaches=approaches[[0, 0]], bites=np.array([PARAMS.max_bite, PARAMS.init_bite]),
+                                **{**same, "antipodal": np.ones(2), "handle_sizes": np.full(2, 5)})
+    assert shallow == pytest.approx(PARAMS.shallow_bite_factor + (1 - PARAMS.shallow_bite_factor) * PARAMS.init_bite / PARAMS.max_bite)
+    assert deep > shallow

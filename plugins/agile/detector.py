@@ -118,9 +118,8 @@ class AgileDetector(Detector):
         )
         handle_sizes = members.sum(axis=1)
         support = antipodal_support(counts, params.min_antipodal_points)
-        scores = hand_scores(support, handle_sizes, params.handle_full, approaches, params.side_tilt_factor,
-                             params.oblique_penalty, np.array([h.bite for h in hands]), params.max_bite,
-                             params.shallow_bite_factor)
+        scores = hand_scores(support, handle_sizes, params.handle_full, approaches, np.array([h.bite for h in hands]),
+                             params)
         if self.classifier is not None:
             features = self.features(hands, counts, handle_sizes, inputs.gripper.max_opening)
             scores = scores * self.classifier.predict_proba(features)

@@ -35,7 +35,7 @@ class AgileParams(StageParams):
     num_samples: int = Field(default=40, ge=1, le=5000, description="points sampled on the objects")
     frame_radius: float = Field(default=0.02, gt=0, le=0.1, description="neighbourhood of the Darboux frame, m")
     search_radius: float = Field(default=0.13, gt=0, le=0.5, description="scene points considered for one sample's hands, m")
-    num_rotations: int = Field(default=8, ge=1, le=64, description="hand orientations about the curvature axis")
+    num_rotations: int = Field(default=9, ge=1, le=64, description="hand orientations about the curvature axis")
     top_normal_deg: float = Field(
         default=0.0, ge=0, lt=90,
         description="samples whose normal is this close to straight up take their hand axes from the object's "
@@ -59,13 +59,13 @@ class AgileParams(StageParams):
     handle_angle_deg: float = Field(default=20.0, gt=0, le=90, description="and within this angle of its axes")
     handle_full: int = Field(default=5, ge=1, description="a handle with this many hands gets the full handle factor")
     side_tilt_factor: float = Field(
-        default=0.7, ge=0, le=1, description="score factor of a horizontal approach (1 for straight down; score.py)"
+        default=0.5, ge=0, le=1, description="score factor of a horizontal approach (1 for straight down; score.py)"
     )
     oblique_penalty: float = Field(
-        default=0.0, ge=0, le=1, description="score taken off approaches half-way between top and side, most at 45° (score.py)"
+        default=0.4, ge=0, le=1, description="score taken off approaches half-way between top and side, most at 45° (score.py)"
     )
     shallow_bite_factor: float = Field(
-        default=1.0, ge=0, le=1, description="score factor of a bite of nothing, rising to 1 at max_bite (score.py)"
+        default=0.6, ge=0, le=1, description="score factor of a bite of nothing, rising to 1 at max_bite (score.py)"
     )
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
     model: str | None = Field(

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .params import AgileParams
+
 
 def antipodal_support(counts: np.ndarray, min_points: int) -> np.ndarray:
     """(N,) from (N, 2) per-side counts."""
@@ -47,10 +49,12 @@ def bite_factor(bites: np.ndarray, max_bite: float, shallow: float) -> np.ndarra
 
 
 def hand_scores(
-    antipodal: np.ndarray, handle_sizes: np.ndarray, handle_full: int, approaches: np.ndarray,
-    side: float = 0.7, oblique: float = 0.0, bites: np.ndarray | None = None, max_bite: float = 1.0,
-    shallow: float = 1.0,
+    antipodal: np.ndarray, handle_sizes: np.ndarray, handle_full: int, approaches: np.ndarray, bites: np.ndarray,
+    params: AgileParams,
 ) -> np.ndarray:
     handle = np.minimum(handle_sizes, handle_full) / handle_full
-    scores = (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle) * tilt_factor(approaches, side, oblique)
-    return scores if bites is None else scores * bite_factor(bites, max_bite, shallow)
+    return (
+        (0.4 + 0.6 * antipodal) * (0.5 + 0.5 * handle)
+        * tilt_factor(approaches, params.side_tilt_factor, params.oblique_penalty)
+        * bite_factor(bites, params.max_bite, params.shallow_bite_factor)
+    )
