@@ -40,6 +40,7 @@ def main() -> None:
     parser.add_argument("--model", default="default",
                         help="grasp classifier as in params (default: the shipped one, as config/agile.yaml; none: geometric only)")
     parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
+    parser.add_argument("--profile-lines", type=int, default=18, help="lines of the profile printed")
     parser.add_argument("--config", help="take agile's parameters from this daemon config (else the defaults)")
     parser.add_argument("--compare", help="a second config whose agile is timed interleaved with the first")
     args = parser.parse_args()
@@ -99,7 +100,7 @@ def main() -> None:
         print(f"interleaved, {args.compare}: p50 {np.percentile(other_ms, 50):.1f}, p95 {np.percentile(other_ms, 95):.1f}")
     if args.profile:
         report = io.StringIO()
-        pstats.Stats(profiler, stream=report).sort_stats("cumulative").print_stats(r"agile|cKDTree|unique", 18)
+        pstats.Stats(profiler, stream=report).sort_stats("cumulative").print_stats(r"agile|cKDTree|unique", args.profile_lines)
         print(report.getvalue())
 
 

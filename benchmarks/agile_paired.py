@@ -8,6 +8,9 @@ two-sided sign-test (McNemar) p-value over those discordant objects.
 
     nice -n 10 .venv/bin/python benchmarks/agile_paired.py --scenario standing --scenes 100 --seed 0 \
         --a agile=config/agile.yaml --b haf=config/haf.yaml --workers 2 --out paired_standing.jsonl
+
+``--only a`` / ``--only b`` run one side (two processes side by side), ``--join A B --out X``
+compares their files without running anything.
 """
 
 from __future__ import annotations
@@ -49,20 +52,33 @@ def main() -> None:
     parser.add_argument("--a", default="agile=config/agile.yaml", help="NAME=CONFIG")
     parser.add_argument("--b", default="haf=config/haf.yaml", help="NAME=CONFIG")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--only", choices=("a", "b"), help="run one side only and write its lines (join them with --join)")
+    parser.add_argument("--join", type=Path, nargs="+", help="no runs: compare the per-object lines of these --out files")
     args = parser.parse_args()
 
     from grasp_daemon.benchmark import wilson_interval
 
     runs = {}
-    for spec in (args.a, args.b):
-        name, config_path = spec.split("=", 1)
-        runs[name] = first_attempts(name, config_path, args)
+    if args.join:
+        for path in args.join:
+            for line in path.read_text().splitlines():
+                row = json.loads(line)
+                runs.setdefault(row["detector"], {})[(row["scene"], row["object"])] = (
+                    row["category"], row["first_attempt_lifted"], row["first_attempt"])
+    else:
+        sides = {"a": args.a, "b": args.b}
+        for side in ([args.only] if args.only else ["a", "b"]):
+            name, config_path = sides[side].split("=", 1)
+            runs[name] = first_attempts(name, config_path, args)
+        with args.out.open("w") as out:
+            for name, results in runs.items():
+                for (scene, obj), (category, lifted, first) in sorted(results.items()):
+                    out.write(json.dumps({"detector": name, "scene": scene, "object": obj, "category": category,
+                                          "first_attempt_lifted": lifted, "first_attempt": first}) + "\n")
+    if len(runs) != 2:
+        print(f"wrote {args.out}; compare two detectors' files with --join")
+        return
     (a, results_a), (b, results_b) = runs.items()
-    with args.out.open("w") as out:
-        for name, results in runs.items():
-            for (scene, obj), (category, lifted, first) in sorted(results.items()):
-                out.write(json.dumps({"detector": name, "scene": scene, "object": obj, "category": category,
-                                      "first_attempt_lifted": lifted, "first_attempt": first}) + "\n")
     common = sorted(set(results_a) & set(results_b))
     for name, results in runs.items():
         lifted = sum(results[key][1] for key in common)
