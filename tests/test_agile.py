@@ -171,3 +171,69 @@ def test_no_hand_closes_on_two_neighbouring_objects_at_once():
         grid = np.stack(np.meshgrid(*(np.linspace(-h, h, 7) for h in half)), axis=-1).reshape(-1, 3)
         between_fingers = np.asarray(pose.position) + (grid - [0, 0, half[2]]) @ rotation.T
         assert not other.contains(between_fingers).any(), f"a hand on one box closes on the other too: {pose}"
+
+
+def way_in(pose, distance, steps=(7, 5, 9)):
+    """Points filling the palm's sweep from ``distance`` back along the approach to the pose."""
+    closing, approach = np.asarray(pose.closing_axis), np.asarray(pose.approach)
+    rotation = np.column_stack([closing, np.cross(approach, closing), approach])
+    back = PARAMS.hand_depth + 0.066 + distance
+    grid = np.stack(np.meshgrid(np.linspace(-PARAMS.palm_length / 2, PARAMS.palm_length / 2, steps[0]),
+                                np.linspace(-PARAMS.palm_height / 2, PARAMS.palm_height / 2, steps[1]),
+                                np.linspace(-back, -PARAMS.hand_depth - 0.005, steps[2])), axis=-1).reshape(-1, 3)
+    return np.asarray(pose.position) + grid @ rotation.T
+
+
+def test_the_hand_comes_in_from_the_pre_grasp_point_without_going_through_a_neighbour():
+    # Two tall boxes 18 cm apart: a tilted hand on the low one comes in from above the tall one,
+    # which lies beyond the hand search's reach from the samples but where the palm starts.
+    tall = Box(center_xy=(0.6, 0.0), size=(0.05, 0.05, 0.16), yaw_deg=0.0)
+    low = Box(center_xy=(0.42, 0.0), size=(0.04, 0.14, 0.10), yaw_deg=0.0, color=(40, 180, 60))
+    frame, foreground, segmentation = segment_scene([tall, low])
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    distance = 0.10
+
+    def through_a_box(poses):
+        return [pose for pose in poses if any(box.contains(way_in(pose, distance)).any() for box in (tall, low))]
+
+    unchecked = AgileDetector(PARAMS.model_copy(update={"approach_distance": 0.0})).detect(inputs)
+    assert through_a_box(unchecked), "the scene must have a hand whose way in is blocked"
+    checked = AgileDetector(PARAMS.model_copy(update={"approach_distance": distance})).detect(inputs)
+    assert len(checked) >= 5
+    assert not through_a_box(checked)
+
+
+def test_a_hand_from_the_top_of_a_long_box_closes_across_it_at_its_middle():
+    # A flat lid's normals are all alike, so its Darboux axis is noise; top frames take the
+    # footprint's axes instead: straight-down hands close across the short side, centred.
+    bar = Box(center_xy=(0.55, 0.02), size=(0.14, 0.04, 0.04), yaw_deg=30.0)
+    frame, foreground, segmentation = segment_scene([bar])
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    poses = AgileDetector(PARAMS.model_copy(update={"top_normal_deg": 25.0})).detect(inputs)
+    down = [pose for pose in poses if pose.approach[2] < -np.cos(np.radians(5))]
+    assert down, [pose.approach for pose in poses]
+    long_axis = bar.rotation[:, 0]
+    for pose in down:
+        assert abs(np.asarray(pose.closing_axis) @ long_axis) < np.sin(np.radians(10))
+        assert abs((np.asarray(pose.position) - bar.center) @ long_axis) < 0.01
+
+
+def test_the_score_prefers_top_grasps_marks_down_oblique_ones_and_prefers_deep_bites():
+    # Standing boxes and cylinders slipped out of hands tilted half-way and of shallow bites.
+    from grasp_daemon_plugins.agile.score import hand_scores
+
+    tilts = np.radians([0.0, 90.0, 45.0, 30.0])
+    approaches = np.column_stack([np.sin(tilts), np.zeros(4), -np.cos(tilts)])
+    same = dict(antipodal=np.ones(4), handle_sizes=np.full(4, 5), handle_full=5, params=PARAMS)
+    top, side, oblique, thirty = hand_scores(approaches=approaches, bites=np.full(4, PARAMS.max_bite), **same)
+    assert top == pytest.approx(1.0)
+    assert side == pytest.approx(PARAMS.side_tilt_factor)
+    blend = PARAMS.side_tilt_factor + (1 - PARAMS.side_tilt_factor) * np.cos(np.radians(45))
+    assert oblique == pytest.approx(blend * (1 - PARAMS.oblique_penalty))
+    assert top > oblique and top > side
+    blend = PARAMS.side_tilt_factor + (1 - PARAMS.side_tilt_factor) * np.cos(np.radians(30))
+    assert thirty == pytest.approx(blend * (1 - PARAMS.oblique_penalty * np.sin(np.radians(60)) ** 2))
+    deep, shallow = hand_scores(approaches=approaches[[0, 0]], bites=np.array([PARAMS.max_bite, PARAMS.init_bite]),
+                                **{**same, "antipodal": np.ones(2), "handle_sizes": np.full(2, 5)})
+    assert shallow == pytest.approx(PARAMS.shallow_bite_factor + (1 - PARAMS.shallow_bite_factor) * PARAMS.init_bite / PARAMS.max_bite)
+    assert deep > shallow

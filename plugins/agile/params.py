@@ -21,6 +21,11 @@ class AgileParams(StageParams):
     clearance: float = Field(
         default=0.003, ge=0, le=0.02, description="a finger or the palm keeps this far from every point, m"
     )
+    approach_distance: float = Field(
+        default=0.10, ge=0, le=0.5,
+        description="the hand comes in from this far back along the approach (the executor's pre-grasp point); "
+        "its palm and fingers must be free all the way, m",
+    )
     table_clearance: float = Field(default=0.004, ge=0, description="fingertips stay this far above the table plane, m")
     # The search.
     voxel_size: float = Field(default=0.003, gt=0, le=0.05, description="scene cloud voxel, m")
@@ -30,7 +35,12 @@ class AgileParams(StageParams):
     num_samples: int = Field(default=40, ge=1, le=5000, description="points sampled on the objects")
     frame_radius: float = Field(default=0.02, gt=0, le=0.1, description="neighbourhood of the Darboux frame, m")
     search_radius: float = Field(default=0.13, gt=0, le=0.5, description="scene points considered for one sample's hands, m")
-    num_rotations: int = Field(default=8, ge=1, le=64, description="hand orientations about the curvature axis")
+    num_rotations: int = Field(default=9, ge=1, le=64, description="hand orientations about the curvature axis")
+    top_normal_deg: float = Field(
+        default=0.0, ge=0, lt=90,
+        description="samples whose normal is this close to straight up take their hand axes from the object's "
+        "footprint and move to its centre line (top.py); 0: Darboux frames everywhere",
+    )
     num_slots: int = Field(default=10, ge=1, le=100, description="finger placements across the closing direction")
     min_closing_points: int = Field(default=10, ge=1, description="points the closing region must hold")
     max_foreign_fraction: float = Field(
@@ -48,6 +58,15 @@ class AgileParams(StageParams):
     handle_distance: float = Field(default=0.01, gt=0, description="hands in one handle lie this close to its axis, m")
     handle_angle_deg: float = Field(default=20.0, gt=0, le=90, description="and within this angle of its axes")
     handle_full: int = Field(default=5, ge=1, description="a handle with this many hands gets the full handle factor")
+    side_tilt_factor: float = Field(
+        default=0.5, ge=0, le=1, description="score factor of a horizontal approach (1 for straight down; score.py)"
+    )
+    oblique_penalty: float = Field(
+        default=0.4, ge=0, le=1, description="score taken off approaches half-way between top and side, most at 45° (score.py)"
+    )
+    shallow_bite_factor: float = Field(
+        default=0.6, ge=0, le=1, description="score factor of a bite of nothing, rising to 1 at max_bite (score.py)"
+    )
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
     model: str | None = Field(
         default=None,
