@@ -415,17 +415,21 @@ def dataset() -> None:
 @click.option("--width", default=640, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--height", default=480, show_default=True, type=click.IntRange(16, 4096))
 @click.option("--overwrite", is_flag=True, help="replace a dataset previously generated in OUT")
+@click.option("--top-down-share", default=None, type=click.FloatRange(0, 1),
+              help="share of grasps approaching straight down [default: the sampling's, 0.5]; 1 for rectangle "
+                   "training data (only near-vertical grasps get a rectangle)")
 @needs_simulator
 def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene, grasps_per_object, width, height,
-                     overwrite) -> None:
+                     overwrite, top_down_share) -> None:
     """Sample grasps on simulated scenes, execute each in PyBullet, write Cornell-format and 6-DoF labels."""
     from pydantic import ValidationError
 
-    from grasp_daemon.dataset import DatasetSpec, generate
+    from grasp_daemon.dataset import DatasetSpec, SamplingParams, generate
 
     try:
+        sampling = SamplingParams() if top_down_share is None else SamplingParams(top_down_share=top_down_share)
         spec = DatasetSpec(objects=object_spec, scenes=scenes, seed=seed, objects_per_scene=objects_per_scene,
-                           grasps_per_object=grasps_per_object, width=width, height=height)
+                           grasps_per_object=grasps_per_object, width=width, height=height, sampling=sampling)
         report = generate(spec, out, workers=workers, progress=True, overwrite=overwrite)
     except ValidationError as exc:
         raise click.ClickException("; ".join(error["msg"] for error in exc.errors())) from None

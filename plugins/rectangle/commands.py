@@ -11,11 +11,15 @@ import click
 
 def _common(function):
     options = [
-        click.option("--data", "data", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
-                     help="Cornell-layout directory (grasp-daemon dataset generate, or the real Cornell set)"),
+        click.option("--data", "data", required=True, multiple=True,
+                     type=click.Path(exists=True, file_okay=False, path_type=Path),
+                     help="Cornell-layout directory (grasp-daemon dataset generate, or the real Cornell set); "
+                          "repeat it to use several"),
         click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="processes grading in the simulator"),
-        click.option("--perturbations", default=1, show_default=True, type=click.IntRange(0),
+        click.option("--perturbations", default=2, show_default=True, type=click.IntRange(0),
                      help="perturbed executions per rectangle for its grade (0: the single recorded outcome)"),
+        click.option("--perturb-failures/--no-perturb-failures", default=False, show_default=True,
+                     help="also re-execute rectangles whose recorded execution failed (else they keep grade 0)"),
         click.option("--groups", default="image", show_default=True,
                      help="feature groups, comma-separated: image, cloud, fpfh, nonlinear (the shipped model: image, the best in the ablation)"),
         click.option("--C", "C", default=0.01, show_default=True, type=click.FloatRange(min=0, min_open=True),
@@ -27,7 +31,7 @@ def _common(function):
     return function
 
 
-def _settings(groups: str, C: float, seed: int, perturbations: int):
+def _settings(groups: str, C: float, seed: int, perturbations: int, perturb_failures: bool):
     from grasp_daemon_plugins.rectangle import features as F
     from grasp_daemon_plugins.rectangle.grading import Perturbation
     from grasp_daemon_plugins.rectangle.training import TrainSettings
@@ -37,7 +41,8 @@ def _settings(groups: str, C: float, seed: int, perturbations: int):
         F.FeatureGroups.from_names(names)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--groups") from None
-    return TrainSettings(C=C, seed=seed, groups=names), Perturbation(executions=perturbations, seed=seed)
+    return TrainSettings(C=C, seed=seed, groups=names), Perturbation(executions=perturbations,
+                                                                     perturb_failures=perturb_failures, seed=seed)
 
 
 def add_commands(cli) -> None:
@@ -48,17 +53,15 @@ def add_commands(cli) -> None:
     @_common
     @click.option("--out", required=True, type=click.Path(dir_okay=False, path_type=Path),
                   help="model path: writes OUT.npz and OUT.json")
-    def train_rectangle(data, workers, perturbations, groups, C, seed, out):
-        """Train the rectangle ranker on physics-graded rectangles of a Cornell-layout directory."""
+    def train_rectangle(data, workers, perturbations, perturb_failures, groups, C, seed, out):
+        """Train the rectangle ranker on physics-graded rectangles of Cornell-layout directories."""
         from grasp_daemon_plugins.rectangle import search as S
-        from grasp_daemon_plugins.rectangle.grading import load_grades
-        from grasp_daemon_plugins.rectangle.training import extract_features, fit
+        from grasp_daemon_plugins.rectangle.training import fit, load_features
 
-        train, perturbation = _settings(groups, C, seed, perturbations)
+        train, perturbation = _settings(groups, C, seed, perturbations, perturb_failures)
         wall, cpu = time.perf_counter(), time.process_time()
-        graded = load_grades(data, perturbation, workers=workers, progress=True)
-        features = extract_features(data, graded, S.SearchSettings(), progress=True)
-        model = fit(features, train, metadata={"data": str(data), "perturbation": perturbation.__dict__})
+        features = load_features(list(data), perturbation, S.SearchSettings(), workers=workers, progress=True)
+        model = fit(features, train, metadata={"data": [str(d) for d in data], "perturbation": perturbation.__dict__})
         paths = model.save(out)
         click.echo(f"trained on {model.metadata['rectangles']} rectangles of {model.metadata['images']} images, "
                    f"{model.metadata['pairs']} pairs; train pairwise accuracy "
@@ -71,17 +74,26 @@ def add_commands(cli) -> None:
     @click.option("--split", "split_kind", default="object", show_default=True, type=click.Choice(["image", "object"]))
     @click.option("--ablation/--no-ablation", default=True, show_default=True,
                   help="also train and test seed 000 Table 2's feature subsets")
+    @click.option("--test-share", default=0.2, show_default=True, type=click.FloatRange(0.05, 0.9),
+                  help="share of the images or objects held out for the test")
+    @click.option("--select/--no-select", default=False, show_default=True,
+                  help="choose C, the grade gap and the feature groups by object-wise cross-validation on the "
+                       "training part first (the test part is used once, for the chosen setting)")
     @click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path))
-    def evaluate_rectangle(data, workers, perturbations, groups, C, seed, split_kind, ablation, json_out):
-        """Top-1 rectangle accuracy (seed 000 §6) on a held-out 20 % of the images or objects."""
+    def evaluate_rectangle(data, workers, perturbations, perturb_failures, groups, C, seed, split_kind, ablation,
+                           test_share, select, json_out):
+        """Top-1 rectangle accuracy (seed 000 §6) on a held-out share of the images or objects."""
         from grasp_daemon_plugins.rectangle import search as S
-        from grasp_daemon_plugins.rectangle.training import evaluate
+        from grasp_daemon_plugins.rectangle.training import SELECTION_GRID, evaluate
 
-        train, perturbation = _settings(groups, C, seed, perturbations)
-        report = evaluate(data, split_kind, perturbation, train, S.SearchSettings(), ablation=ablation,
-                          workers=workers, progress=True)
-        click.echo(f"split {split_kind}: {report['train_images']} train images, {report['test_images']} test images")
-        click.echo(f"top-1 accuracy {report['top1_accuracy']:.3f} (seed 000 metric), "
+        train, perturbation = _settings(groups, C, seed, perturbations, perturb_failures)
+        candidates = [type(train)(**(train.__dict__ | grid)) for grid in SELECTION_GRID] if select else None
+        report = evaluate(list(data), split_kind, perturbation, train, S.SearchSettings(), ablation=ablation,
+                          workers=workers, test_share=test_share, candidates=candidates, progress=True)
+        click.echo(f"split {split_kind}: {report['train_images']} train images, {report['test_images']} test images "
+                   f"({report['test_objects']} objects); setting {report['train']}")
+        low, high = report["wilson_95"]
+        click.echo(f"top-1 accuracy {report['top1_accuracy']:.3f} [{low:.3f}, {high:.3f}] (seed 000 metric), "
                    f"{report['top1_accuracy_jaccard']:.3f} (Jaccard > 25 %)")
         if "fixed_rectangle_baseline" in report:
             base = report["fixed_rectangle_baseline"]

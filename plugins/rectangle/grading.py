@@ -6,6 +6,11 @@ lands exactly where it aims); its grade is the share of all executions, the orig
 one included, that lifted the object.  A grasp that only works when it is exact thus
 ranks below one that works in its whole neighbourhood.
 
+By default only rectangles whose recorded execution lifted are re-executed; a failed one
+keeps grade 0 (``perturb_failures`` re-executes those too).  That halves the simulator time
+(most generated grasps fail); what it gives up are the grades of failures that a
+perturbation would have rescued.
+
 Grades are cached as ``DIR/rectangle_grades/pcdNNNN.npz`` (plain arrays) with the
 perturbation settings in ``DIR/rectangle_grades/grades.json``; a cache made with other
 settings is recomputed.  A Cornell directory without 6-DoF labels (the real set) is
@@ -33,7 +38,8 @@ GRADES_FOLDER = "rectangle_grades"
 
 @dataclass(frozen=True)
 class Perturbation:
-    executions: int = 1  # perturbed executions per rectangle, besides the original one
+    executions: int = 2  # perturbed executions per rectangle, besides the original one
+    perturb_failures: bool = False  # also re-execute rectangles whose recorded execution failed
     position_sigma_m: float = 0.003  # across the approach
     angle_sigma_deg: float = 6.0  # about the approach
     seed: int = 0
@@ -70,6 +76,8 @@ def grade_scene(npz_path: Path, perturbation: Perturbation) -> tuple[np.ndarray,
         simulator = GraspSimulator.from_scene_description(description, GraspSimParams())
         try:
             for n, row in enumerate(rows):
+                if not (perturbation.perturb_failures or labels.success[row]):
+                    continue  # a recorded failure keeps grade 0
                 approach = labels.approach[row]
                 closing = labels.closing_axis[row]
                 side = np.cross(approach, closing)

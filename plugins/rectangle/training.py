@@ -41,6 +41,20 @@ class TrainSettings:
     groups: tuple[str, ...] = ALL_GROUPS.names
 
 
+IMAGE_ID_STRIDE = cornell.MAX_IMAGE_NUMBER + 1  # several directories: image id = index · stride + number
+
+
+# What ``evaluate rectangle --select`` cross-validates (each entry overrides the command's settings):
+# the regularisation, pairs only between clearly different grades, more pairs per image, and
+# the point-cloud histograms beside the image ones.
+SELECTION_GRID = (
+    {"C": 0.001}, {"C": 0.01}, {"C": 0.1},
+    {"C": 0.01, "min_grade_gap": 0.6},
+    {"C": 0.01, "max_pairs_per_image": 400},
+    {"C": 0.01, "groups": ("image", "cloud")},
+)
+
+
 @dataclass(frozen=True)
 class ImageFeatures:
     """Features of every graded rectangle of a set of images (all groups, split later)."""
@@ -50,6 +64,16 @@ class ImageFeatures:
     grades: np.ndarray  # (N,)
     image: np.ndarray  # (N,) image number
     objects: dict[int, str]  # image number -> object name(s)
+
+    @classmethod
+    def concatenate(cls, parts: list["ImageFeatures"]) -> "ImageFeatures":
+        """The features of several directories' images; the i-th part's image ids move up by
+        i · IMAGE_ID_STRIDE so that two directories' image 0 stay two images."""
+        offsets = [index * IMAGE_ID_STRIDE for index in range(len(parts))]
+        return cls(np.concatenate([p.strips for p in parts]), np.concatenate([p.fpfh for p in parts]),
+                   np.concatenate([p.grades for p in parts]),
+                   np.concatenate([p.image + offset for p, offset in zip(parts, offsets)]),
+                   {number + offset: name for p, offset in zip(parts, offsets) for number, name in p.objects.items()})
 
     def matrix(self, groups: F.FeatureGroups, rows=slice(None)) -> np.ndarray:
         channels = list(range(F.IMAGE_CHANNELS)) * groups.image + [
@@ -110,6 +134,9 @@ def open_images(directory: Path):
 
 
 FEATURE_CACHE = "features"  # in the grades folder: DIR/rectangle_grades/features.npz + .json
+# Part of the cache key: bump it when the features' computation changes (a cache from the float
+# channels of round 1 must not pass for the uint8 channel codes' features).
+FEATURE_VERSION = 2
 
 
 def extract_features(directory: Path, graded: dict[int, GradedImage], settings: S.SearchSettings,
@@ -123,7 +150,7 @@ def extract_features(directory: Path, graded: dict[int, GradedImage], settings: 
     for number in sorted(graded):
         digest.update(np.ascontiguousarray(graded[number].rectangles).tobytes())
         digest.update(np.ascontiguousarray(graded[number].grades).tobytes())
-    key = {"settings": asdict(settings), "grades_sha256": digest.hexdigest()}
+    key = {"settings": asdict(settings), "grades_sha256": digest.hexdigest(), "feature_version": FEATURE_VERSION}
     cache = directory / GRADES_FOLDER / FEATURE_CACHE
     if cache.with_suffix(".json").is_file() and cache.with_suffix(".npz").is_file():
         meta = json.loads(cache.with_suffix(".json").read_text())
@@ -180,7 +207,8 @@ def fit(data: ImageFeatures, train: TrainSettings, rows=slice(None), metadata: d
     kwargs = dict(C=train.C, min_grade_gap=train.min_grade_gap, max_pairs_per_image=train.max_pairs_per_image,
                   random_state=train.seed)
     full = RankSVM(**kwargs).fit(x, grades, images)
-    cheap = RankSVM(**kwargs).fit(x[:, :groups.linear_size], grades, images)
+    # Without non-linear features the first stage sees every feature: the same fit, done once.
+    cheap = full if groups.linear_size == groups.size else RankSVM(**kwargs).fit(x[:, :groups.linear_size], grades, images)
     meta = {"train": asdict(train), "pairs": full.pairs_, "rectangles": int(len(grades)),
             "images": int(len(np.unique(images))),
             "pairwise_accuracy_train": {"full": full.score(x, grades, images),
@@ -232,63 +260,168 @@ def _fixed_rectangle_baseline(truths: list[np.ndarray], variant: str, step_px: f
     return best
 
 
-def evaluate(directory: Path, split_kind: str, perturbation: Perturbation, train: TrainSettings,
-             settings: S.SearchSettings, rerank: int = 300, ablation: bool = True, workers: int = 1,
-             progress: bool = False) -> dict:
-    """Train on one part, report top-1 rectangle accuracy on the other (seed 000 §6)."""
-    graded = load_grades(directory, perturbation, workers=workers, progress=progress)
-    data = extract_features(directory, graded, settings, progress=progress)
-    train_images, test_images = split(data, split_kind, seed=train.seed)
-    train_rows = np.isin(data.image, train_images)
-    dataset = open_images(directory)
-    tests = []
-    for number in test_images:
-        image = dataset.image(int(number))
+def load_features(directories: list[Path], perturbation: Perturbation, settings: S.SearchSettings, workers: int = 1,
+                  progress: bool = False) -> ImageFeatures:
+    """Graded rectangles' features of one or more Cornell-layout directories (image ids as in
+    :meth:`ImageFeatures.concatenate`)."""
+    parts = []
+    for directory in directories:
+        graded = load_grades(directory, perturbation, workers=workers, progress=progress)
+        parts.append(extract_features(directory, graded, settings, progress=progress))
+    return ImageFeatures.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class SearchCase:
+    """One image the real search is run on, with what counts as a right answer."""
+
+    image_id: int
+    name: str  # object name(s)
+    obj: S.ObjectImage
+    positive: np.ndarray  # (P, 4, 2) rectangles that lifted
+    max_width_px: float | None
+
+
+def search_cases(directories: list[Path], image_ids) -> list[SearchCase]:
+    """The images of ``image_ids`` that have a positive rectangle (with none there is nothing
+    to be right about)."""
+    datasets = [open_images(directory) for directory in directories]
+    cases = []
+    for image_id in image_ids:
+        index, number = divmod(int(image_id), IMAGE_ID_STRIDE)
+        image = datasets[index].image(number)
         if len(image.positive) == 0:
-            continue  # no grasp of it lifted: nothing to be right about
-        camera, table = _image_context(directory, image)
-        tests.append((image, object_image(image, camera, table), camera))
-    report: dict = {"data": str(directory), "split": split_kind, "train_images": int(len(train_images)),
-                    "test_images": len(tests), "metric": {"max_angle_deg": M.MAX_ANGLE_DEG,
-                                                           "min_overlap": M.MIN_OVERLAP, "min_jaccard": M.MIN_JACCARD}}
+            continue
+        camera, table = _image_context(directories[index], image)
+        obj = object_image(image, camera, table)
+        max_width = None if camera is None else 0.08 * camera["intrinsics"]["fx"] / obj.depth_m
+        cases.append(SearchCase(int(image_id), " ".join(image.objects) or image.name, obj, image.positive, max_width))
+    return cases
+
+
+def top1_hits(model: RectangleModel, cases: list[SearchCase], settings: S.SearchSettings,
+              rerank: int = 300) -> np.ndarray:
+    """(len(cases), 2) bool: whether the search's best rectangle of each case is right under
+    seed 000's metric (column 0) and the Jaccard variant (column 1)."""
+    hits = np.zeros((len(cases), 2), dtype=bool)
+    for row, case in enumerate(cases):
+        found, _ = find_rectangles(case.obj, model, settings, rerank, 1, 10.0, case.max_width_px)
+        if found:
+            corners = found[0].corners()
+            hits[row] = [M.correct(corners, case.positive, variant) for variant in ("overlap", "jaccard")]
+    return hits
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion."""
+    if trials == 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _object_folds(data: ImageFeatures, images: np.ndarray, folds: int, seed: int) -> np.ndarray:
+    """A fold number per image of ``images``; all images of an object share one fold."""
+    return np.array([int(hashlib.sha256(f"fold:{seed}:{data.objects[n]}".encode()).hexdigest(), 16) % folds
+                     for n in images])
+
+
+def cross_validate(data: ImageFeatures, cases: list[SearchCase], candidates: list[TrainSettings],
+                   settings: S.SearchSettings, folds: int = 3, seed: int = 0, progress: bool = False) -> list[dict]:
+    """Top-1 (seed 000's metric, then Jaccard) of each candidate setting by object-wise k-fold
+    cross-validation over ``cases`` (all training images: the test objects are never seen)."""
+    case_images = np.array([case.image_id for case in cases])
+    images = np.unique(data.image[np.isin(data.image, case_images)]) if len(cases) else np.zeros(0, int)
+    fold_of_image = dict(zip(images.tolist(), _object_folds(data, images, folds, seed).tolist()))
+    case_folds = np.array([fold_of_image[case.image_id] for case in cases])
+    row_folds = np.array([fold_of_image.get(int(n), -1) for n in data.image])
+    results = []
+    for candidate in candidates:
+        start = time.process_time()
+        hits = np.zeros((len(cases), 2), dtype=bool)
+        for fold in range(folds):
+            held = np.flatnonzero(case_folds == fold)
+            if len(held) == 0:
+                continue
+            model = fit(data, candidate, (row_folds != fold) & (row_folds >= 0))
+            hits[held] = top1_hits(model, [cases[i] for i in held], settings)
+        result = {"C": candidate.C, "min_grade_gap": candidate.min_grade_gap,
+                  "max_pairs_per_image": candidate.max_pairs_per_image, "groups": list(candidate.groups),
+                  "top1_accuracy": float(hits[:, 0].mean()) if len(cases) else 0.0,
+                  "top1_accuracy_jaccard": float(hits[:, 1].mean()) if len(cases) else 0.0,
+                  "images": len(cases), "cpu_s": round(time.process_time() - start, 1)}
+        results.append(result)
+        if progress:
+            print(f"cv {'+'.join(candidate.groups):<28} C {candidate.C:<7g} gap {candidate.min_grade_gap:<5g} "
+                  f"pairs {candidate.max_pairs_per_image:<5d} top-1 {result['top1_accuracy']:.3f} "
+                  f"jaccard {result['top1_accuracy_jaccard']:.3f} ({result['cpu_s']} s)", flush=True)
+    return results
+
+
+def _figures(hits: np.ndarray, cases: list[SearchCase]) -> dict:
+    n = len(cases)
+    per_object: dict[str, list[int]] = {}
+    for (overlap, jaccard_hit), case in zip(hits, cases):
+        counts = per_object.setdefault(case.name, [0, 0, 0])
+        counts[0] += int(overlap)
+        counts[1] += int(jaccard_hit)
+        counts[2] += 1
+    right = int(hits[:, 0].sum()) if n else 0
+    right_jaccard = int(hits[:, 1].sum()) if n else 0
+    return {"top1_accuracy": right / max(n, 1), "top1_accuracy_jaccard": right_jaccard / max(n, 1),
+            "right": right, "right_jaccard": right_jaccard,
+            "wilson_95": list(wilson_interval(right, n)), "wilson_95_jaccard": list(wilson_interval(right_jaccard, n)),
+            "per_object": {name: {"top1_accuracy": a / k, "top1_accuracy_jaccard": j / k, "images": k}
+                           for name, (a, j, k) in sorted(per_object.items())}}
+
+
+def evaluate(directories: list[Path], split_kind: str, perturbation: Perturbation, train: TrainSettings,
+             settings: S.SearchSettings, rerank: int = 300, ablation: bool = True, workers: int = 1,
+             test_share: float = 0.2, candidates: list[TrainSettings] | None = None, folds: int = 3,
+             progress: bool = False) -> dict:
+    """Train on one part, report top-1 rectangle accuracy on the other (seed 000 §6).
+
+    With ``candidates``, the setting is first chosen by object-wise cross-validation on the
+    training part only; the test part is then used once, for the chosen setting (and the ablation)."""
+    directories = [Path(d) for d in ([directories] if isinstance(directories, (str, Path)) else directories)]
+    data = load_features(directories, perturbation, settings, workers=workers, progress=progress)
+    train_images, test_images = split(data, split_kind, test_share=test_share, seed=train.seed)
+    train_rows = np.isin(data.image, train_images)
+    tests = search_cases(directories, test_images)
+    report: dict = {"data": [str(d) for d in directories], "split": split_kind, "test_share": test_share,
+                    "train_images": int(len(train_images)), "test_images": len(tests),
+                    "test_objects": len({case.name for case in tests}),
+                    "perturbation": asdict(perturbation),
+                    "metric": {"max_angle_deg": M.MAX_ANGLE_DEG, "min_overlap": M.MIN_OVERLAP,
+                               "min_jaccard": M.MIN_JACCARD}}
+    if candidates:
+        train_cases = search_cases(directories, train_images)
+        report["cross_validation"] = cross_validate(data, train_cases, candidates, settings, folds, train.seed,
+                                                    progress)
+        best = max(report["cross_validation"], key=lambda r: (r["top1_accuracy"], r["top1_accuracy_jaccard"]))
+        train = TrainSettings(C=best["C"], min_grade_gap=best["min_grade_gap"],
+                              max_pairs_per_image=best["max_pairs_per_image"], seed=train.seed,
+                              groups=tuple(best["groups"]))
+    report["train"] = asdict(train)
     group_sets = ABLATIONS if ablation else (tuple(train.groups),)
     if tuple(train.groups) not in group_sets:
         group_sets = group_sets + (tuple(train.groups),)
     results = {}
     for groups in group_sets:
         start = time.process_time()
-        settings_for = TrainSettings(**(asdict(train) | {"groups": groups}))
-        model = fit(data, settings_for, train_rows)
-        per_object: dict[str, list[int]] = {}
-        hits = {"overlap": 0, "jaccard": 0}
-        for image, obj, camera in tests:
-            max_width = None
-            if camera is not None:
-                max_width = 0.08 * camera["intrinsics"]["fx"] / obj.depth_m
-            found, _ = find_rectangles(obj, model, settings, rerank, 1, 10.0, max_width)
-            name = " ".join(image.objects) or image.name
-            ok = {variant: bool(found) and M.correct(found[0].corners(), image.positive, variant) for variant in hits}
-            for variant in hits:
-                hits[variant] += ok[variant]
-            per_object.setdefault(name, [0, 0, 0])
-            per_object[name][0] += ok["overlap"]
-            per_object[name][1] += ok["jaccard"]
-            per_object[name][2] += 1
-        results["+".join(groups)] = {
-            "top1_accuracy": hits["overlap"] / max(len(tests), 1),
-            "top1_accuracy_jaccard": hits["jaccard"] / max(len(tests), 1),
-            "per_object": {name: {"top1_accuracy": a / n, "top1_accuracy_jaccard": j / n, "images": n}
-                           for name, (a, j, n) in sorted(per_object.items())},
-            "cpu_s": round(time.process_time() - start, 1),
-        }
+        model = fit(data, TrainSettings(**(asdict(train) | {"groups": groups})), train_rows)
+        results["+".join(groups)] = _figures(top1_hits(model, tests, settings, rerank), tests) | {
+            "cpu_s": round(time.process_time() - start, 1)}
         if progress:
             r = results["+".join(groups)]
             print(f"{'+'.join(groups):<32} top-1 {r['top1_accuracy']:.3f}  jaccard {r['top1_accuracy_jaccard']:.3f}")
     main = results["+".join(train.groups)]
-    report |= {"groups": list(train.groups), "top1_accuracy": main["top1_accuracy"],
-               "top1_accuracy_jaccard": main["top1_accuracy_jaccard"], "per_object": main["per_object"],
-               "ablation": {k: {m: v[m] for m in ("top1_accuracy", "top1_accuracy_jaccard")} for k, v in results.items()}}
-    truths = [image.positive for image, _, _ in tests]
+    report |= {"groups": list(train.groups)} | {k: v for k, v in main.items() if k != "cpu_s"}
+    report["ablation"] = {k: {m: v[m] for m in ("top1_accuracy", "top1_accuracy_jaccard", "wilson_95")}
+                          for k, v in results.items()}
+    truths = [case.positive for case in tests]
     if truths:
         report["fixed_rectangle_baseline"] = {variant: _fixed_rectangle_baseline(truths, variant)
                                               for variant in ("overlap", "jaccard")}
