@@ -61,8 +61,10 @@ def test_readme_recording_flow_in_reverse_order_records_frames_that_replay_to_po
     session = open_session(ZenohSettings(mode="client", connect=[endpoint]))
     try:
         grasps = Collector(session, "grasp_daemon/grasps")
-        camera = subprocess.run([*GRASP_DAEMON, "replay", str(RECORDING), "--config", str(config), "--rate", "2"],
-                                capture_output=True, text=True, timeout=120)
+        # The camera starts once the daemon subscribes; the recorder may link up to a retry period (1 s)
+        # later, longer than the 8 frames take, so the camera loops and the recorder keeps 8 of 32.
+        camera = subprocess.run([*GRASP_DAEMON, "replay", str(RECORDING), "--config", str(config), "--rate", "2",
+                                 "--loops", "4"], capture_output=True, text=True, timeout=120)
         assert camera.returncode == 0, camera.stderr
         recorder.wait(timeout=60)
         assert recorder.returncode == 0, recorder.stdout.read()
