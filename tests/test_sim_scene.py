@@ -74,7 +74,14 @@ def test_object_spec_ranges_names_and_combinations():
     ]
     combined = parse_object_spec("random:20,duck_vhacd.urdf,random:0-9,random:5")
     assert combined == sorted(combined) and len(combined) == 12
-    assert len(parse_object_spec("random:0-399")) == 400
+    tuning = parse_object_spec("random:0-399")
+    assert len(tuning) == 399 and "random_urdfs/168/168.urdf" not in tuning  # its mesh is all NaN
+
+
+@pytest.mark.parametrize("spec", ["random:168", "random_urdfs/168/168.urdf"])
+def test_an_object_whose_mesh_is_not_finite_is_refused_by_name(spec):
+    with pytest.raises(ValueError, match="168.*non-finite vertices"):
+        parse_object_spec(spec)
 
 
 @pytest.mark.parametrize(

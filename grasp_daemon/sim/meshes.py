@@ -72,6 +72,14 @@ def collision_vertices(urdf_path: str, scale: float) -> np.ndarray | None:
     return None if geometry is None else geometry[0] * scale
 
 
+def has_finite_mesh(urdf_path: str) -> bool:
+    """False when the collision mesh has a non-finite vertex (random_urdfs/168's are all NaN):
+    such a body gets no hull inertia and its simulation blows up, differently from run to run.
+    True for collisions this module does not read (primitives)."""
+    geometry = _link_geometry(urdf_path)
+    return geometry is None or bool(np.isfinite(geometry[0]).all())
+
+
 def hull_mass_properties(vertices: np.ndarray, mass: float) -> tuple[np.ndarray, np.ndarray]:
     """(centre of mass, inertia tensor about it) of the solid convex hull of ``vertices`` with ``mass``."""
     hull = ConvexHull(vertices)

@@ -33,7 +33,7 @@ from grasp_daemon.sim.classes import is_class_object
 from grasp_daemon.sim.scene import CameraSpec, ObjectSpec, SceneSpec, parse_object_spec
 from grasp_daemon.sim.standing import STANDING_TUNING, is_standing, standing_urdf
 
-SCENARIO_VERSION = 3  # bump when a scenario's scenes change: cached graspable verdicts then go stale
+SCENARIO_VERSION = 4  # bump when a scenario's scenes change: cached graspable verdicts then go stale
 GRIPPER_OPENING = 0.08  # m, the Panda hand's (GripperSettings.max_opening default)
 WIDTH_SPARE = 0.005  # m the narrowest width at rest must leave to the opening
 MASS_RANGE = (0.05, 0.5)  # kg

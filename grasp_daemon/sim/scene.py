@@ -11,7 +11,9 @@ up (the top box of the URDF is centred at z = 0.6 and 0.05 m thick).
 Object SPEC strings (``parse_object_spec``) name pybullet_data URDFs:
 ``random:0-399`` (``random_urdfs/NNN/NNN.urdf``), ``random:17``, generated shapes
 (``standing:0-39``, ``class:cup[:N-M]``: ``grasp_daemon.sim.classes``) or paths such
-as ``objects/mug.urdf``, joined with commas.  Tune and study results only on
+as ``objects/mug.urdf``, joined with commas.  A ``random:`` range leaves out URDFs
+whose mesh has non-finite vertices (``random_urdfs/168``; so ``random:0-399`` is 399
+objects), and naming only such a URDF is an error.  Tune and study results only on
 ``random:0-399``, ``standing:0-39`` and ``class:NAME:0-39``; every other object is kept
 for the final evaluation.
 """
@@ -32,7 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from grasp_daemon.sim.classes import is_class_object, object_class, parse_class_part
 from grasp_daemon.sim.client import GRAVITY, PybulletClient
-from grasp_daemon.sim.meshes import collision_vertices, inertia_diagonal, narrowest_width
+from grasp_daemon.sim.meshes import collision_vertices, has_finite_mesh, inertia_diagonal, narrowest_width
 from grasp_daemon.sim.standing import STANDING_COUNT, is_standing, standing_kind, standing_urdf
 from grasp_daemon.types import Intrinsics, SceneDescription, SceneObject
 
@@ -168,7 +170,14 @@ def _parse_random_part(part: str) -> list[str]:
         raise ValueError(f"object spec part {part!r}: range start {first} is after its end {last}")
     if last >= RANDOM_URDF_COUNT:
         raise ValueError(f"object spec part {part!r}: random_urdfs go from 0 to {RANDOM_URDF_COUNT - 1}")
-    return [_random_urdf(index) for index in range(first, last + 1)]
+    named = [_random_urdf(index) for index in range(first, last + 1)]
+    usable = [urdf for urdf in named if has_finite_mesh(urdf_path(urdf))]
+    if len(usable) < len(named):
+        broken = ", ".join(object_label(urdf) for urdf in named if urdf not in usable)
+        if not usable:
+            raise ValueError(f"object spec part {part!r}: {broken} cannot be simulated (its mesh has non-finite vertices)")
+        log.debug("object spec part %r: left out %s (its mesh has non-finite vertices)", part, broken)
+    return usable
 
 
 def _parse_path_part(part: str) -> str:
@@ -177,6 +186,8 @@ def _parse_path_part(part: str) -> str:
     path = Path(part)
     if not (path if path.is_absolute() else PYBULLET_DATA / path).is_file():
         raise ValueError(f"object spec part {part!r}: no such URDF (relative paths are looked up in {PYBULLET_DATA})")
+    if not has_finite_mesh(urdf_path(part)):
+        raise ValueError(f"object spec part {part!r}: cannot be simulated (its mesh has non-finite vertices)")
     return part
 
 
@@ -374,6 +385,9 @@ class TabletopScene(PybulletClient):
         self._call(pybullet.setAdditionalSearchPath, str(PYBULLET_DATA))
         self._call(pybullet.setGravity, 0.0, 0.0, GRAVITY)
         self._call(pybullet.setTimeStep, _TIME_STEP)
+        # Without it the contact pairs come in memory order, so a seeded scene's settling
+        # depended on what the process had simulated before (the grasp simulator sets it too).
+        self._call(pybullet.setPhysicsEngineParameter, deterministicOverlappingPairs=1)
         camera = self.spec.camera
         self._view_matrix = self._call(pybullet.computeViewMatrix, camera.eye, camera.target, camera.up)
         self._projection_matrix = self._call(
