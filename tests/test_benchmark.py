@@ -222,7 +222,7 @@ def test_the_detector_gets_the_frame_without_the_simulators_scene():
 
 
 def test_a_pinned_run_with_a_failure_and_an_abstention():
-    """Sparse scenes, seed 2: pca lifts 3 of 6 objects at the first attempt, fails on 2, never proposes for 1."""
+    """Sparse scenes, seed 2: pca lifts 3 of 6 objects at the first attempt, fails twice on 1, never proposes for 2."""
     report = Benchmark(DaemonConfig(detector="pca", executor="pybullet"), "random:0-399", scenes=2, seed=2,
                        max_attempts=2, scenario="sparse").run()
     assert report.scenario == "sparse" and report.objects_total == 6
@@ -235,9 +235,9 @@ def test_a_pinned_run_with_a_failure_and_an_abstention():
     assert report.graspable_rate is None  # nothing cached for these seeds
 
 
-# Over the 5 attempted objects the first-attempt rate would read 0.6: it is 3 of the 6 placed.
-PINNED = {"first": 0.5, "lifted": 0.5, "abstention": 0.1667, "attempts": (5, 3),
-          "failures": {"collision_on_approach": 2, "knocked_off_table": 0, "never_proposed": 1}}
+# Over the 4 attempted objects the first-attempt rate would read 0.75: it is 3 of the 6 placed.
+PINNED = {"first": 0.5, "lifted": 0.5, "abstention": 0.3333, "attempts": (5, 3),
+          "failures": {"collision_on_approach": 2, "knocked_off_table": 0, "never_proposed": 2}}
 
 
 def test_blind_and_pca_compared_on_the_same_scenes_in_one_json_and_table(tmp_path):
@@ -280,7 +280,8 @@ def test_graspable_cache_is_filled_once_and_read_back(tmp_path):
 
 def test_blind_detector_closes_fully_open_top_down_along_seeded_directions():
     resolved = resolve(DaemonConfig(detector="blind", executor="publish"), registered_stages(make_plugin_manager()), "<t>")
-    with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, 2, camera=SMALL_CAMERA)) as scene:
+    # Seed 4: three objects apart enough to give three segments.
+    with TabletopScene(SceneSpec.from_object_spec("random:0-399", 3, 4, camera=SMALL_CAMERA)) as scene:
         background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
         frame = decode_frame(frame_payload(scene.render(), 1, 0, "16UC1", False, scene.scene_description()))
     first, second = Pipeline.build(resolved), Pipeline.build(resolved)

@@ -177,7 +177,7 @@ def test_same_arguments_give_the_same_files_with_any_number_of_workers(generated
         (m["objects"][0]["name"], m["successes"], m["positive_rectangles"], m["negative_rectangles"])
         for m in (grasps.metadata for grasps in load_grasp_labels(parallel))
     ]
-    assert summary == [("random_urdfs/220", 7, 2, 6), ("random_urdfs/304", 12, 11, 1)]
+    assert summary == [("random_urdfs/220", 7, 2, 6), ("random_urdfs/304", 11, 10, 2)]
 
 
 def test_output_directory_is_not_clobbered(generated, tmp_path):

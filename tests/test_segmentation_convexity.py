@@ -63,11 +63,11 @@ def test_without_the_concavity_split_the_touching_boxes_merge(touching):
     assert len(segmentation.segments) == 1
 
 
-# A judge clutter scene (tuning objects random:0-399, tuning seed): object 223 leans
-# against the block 046; from the camera its faces run into the block's with no depth
-# step, and patches straddling the seam joined them into one segment.
-LEANING_SCENE_SEED = 2399554878
-LEANING, BLOCK = "random_urdfs/223", "random_urdfs/046"
+# A judge clutter scene (tuning objects random:0-399, tuning seed 2000): object 080 rests
+# against 139; from the camera their faces run into each other with no depth step, so
+# without crease borders patches straddling the seam join them into one segment.
+LEANING_SCENE_SEED = 293425604
+LEANING, BLOCK = "random_urdfs/080", "random_urdfs/139"
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +101,7 @@ def test_an_object_leaning_on_a_block_is_split_from_it_at_the_concave_seam(leani
 
     scores = _scores(ConvexitySegmenter(ConvexityParams()).segment(frame, foreground), labels, names)
 
-    assert len(scores) == 6 and all(score.matched for score in scores.values())
+    assert len(scores) == 7 and all(score.matched for score in scores.values())
     for name in (LEANING, BLOCK):
         assert scores[name].best_iou > 0.9 and not scores[name].under_segmented
 
