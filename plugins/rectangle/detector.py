@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
+import cv2
 import numpy as np
 from pydantic import Field, field_validator
 
@@ -27,6 +28,7 @@ MIN_SEGMENT_PIXELS = 20
 WIDEST_LEVEL_M = 0.005
 WIDEST_TOLERANCE_M = 0.002
 PALM_CLEARANCE_M = 0.005  # the palm's face stays this far above the object's top
+BITE_STEP_M = 0.005  # deepest_bite_m: the depths tried
 # Where _pose samples a rectangle's middle strip: a 7 × 7 grid, as fractions of its opening
 # (across the middle third) and of its plate length.
 _SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7),
@@ -86,6 +88,18 @@ class RectangleParams(StageParams):
         default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
                                          "wider than its narrowest (over the rectangles found) are tried first, in "
                                          "the model's order; null: the model's order only")
+    centred_first_m: float | None = Field(
+        default=None, ge=0, description="then, rectangles whose grasp passes at most this farther (m, across the "
+                                        "closing axis) from the object's footprint centre than the nearest one are "
+                                        "tried first: a grasp beside the centre lets the object turn between the "
+                                        "fingers as it is lifted; null: off")
+    deepest_bite_m: float | None = Field(
+        default=None, ge=0, description="approach down: the fingertips go as deep below the top surface as the "
+                                         "hand check allows, up to this (m, in 5 mm steps), not shallower than "
+                                         "grasp_depth; null: grasp_depth only")
+    fallback_visible_only: bool = Field(
+        default=False, description="hidden_sides: a segment whose every grasp meets its walls (or a neighbour's) is "
+                                   "tried again against the visible points only, rather than left without a grasp")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -138,6 +152,14 @@ class _Heights:
         return np.where(z > 0, height, 0.0)
 
 
+def _within(points: np.ndarray, centre_xy: np.ndarray, radius: float) -> np.ndarray:
+    """The ``points`` within ``radius`` (m, horizontally) of ``centre_xy``: the square around it
+    first (two comparisons a point), the distance on what is in the square."""
+    xy = points[:, :2]
+    square = points[(np.abs(xy[:, 0] - centre_xy[0]) <= radius) & (np.abs(xy[:, 1] - centre_xy[1]) <= radius)]
+    return square[np.linalg.norm(square[:, :2] - centre_xy, axis=1) <= radius]
+
+
 def _closing_directions(rects: list[FoundRectangle], depth_m: float, intrinsics: Intrinsics,
                         camera_to_base: np.ndarray) -> np.ndarray:
     """(R, 2) unit base-frame x, y directions of the rectangles' closing axes, seen at ``depth_m``
@@ -164,6 +186,45 @@ def narrow_first(directions: np.ndarray, footprint_xy: np.ndarray, tolerance: fl
     extents = np.ptp(footprint_xy @ directions.T, axis=0)
     narrow = extents <= extents.min() + tolerance
     return [int(i) for i in np.flatnonzero(narrow)] + [int(i) for i in np.flatnonzero(~narrow)]
+
+
+def _surface_xy(rects: list[FoundRectangle], depth_m: float, intrinsics: Intrinsics,
+                camera_to_base: np.ndarray) -> np.ndarray:
+    """(R, 2) base-frame x, y of the rectangles' centres, seen at ``depth_m``."""
+    centres = np.array([rect.centre for rect in rects], dtype=np.float64)
+    camera = np.column_stack([(centres[:, 0] - intrinsics.cx) / intrinsics.fx * depth_m,
+                              (centres[:, 1] - intrinsics.cy) / intrinsics.fy * depth_m, np.full(len(rects), depth_m)])
+    return transform_points(camera_to_base, camera)[:, :2]
+
+
+def footprint_centre(points: np.ndarray) -> np.ndarray:
+    """x, y of the centroid of the convex hull of an object's points' footprint: the camera sees
+    one side of an object, so the mean of its points leans towards the camera; the hull's area
+    centroid does not (and stands in for the centre of mass of an object of even density)."""
+    xy = points[:, :2]
+    if len(xy) < 3:
+        return xy.mean(axis=0)
+    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    following = np.roll(hull, -1, axis=0)
+    cross = hull[:, 0] * following[:, 1] - following[:, 0] * hull[:, 1]
+    area = cross.sum() / 2
+    if abs(area) < 1e-12:
+        return xy.mean(axis=0)
+    return ((hull + following) * cross[:, None]).sum(axis=0) / (6 * area)
+
+
+def centred_first(order: list[int], directions: np.ndarray, centres_xy: np.ndarray, object_centre: np.ndarray,
+                  tolerance: float) -> list[int]:
+    """``order`` (indices of rectangles) with those whose grasp line (through ``centres_xy`` along
+    the closing ``directions``, (R, 2) unit) passes within ``tolerance`` m of the nearest one's
+    distance from ``object_centre`` first, each group in the given order.
+
+    Parallel fingers hold an object at two pads on one line: an object whose centre of mass is
+    off that line turns about it when lifted, and slips out (haf and agile grasp near the centre)."""
+    offset = centres_xy - object_centre
+    across = np.abs(offset[:, 0] * directions[:, 1] - offset[:, 1] * directions[:, 0])
+    near = across <= across.min() + tolerance
+    return [i for i in order if near[i]] + [i for i in order if not near[i]]
 
 
 def depth_below_widest(points: np.ndarray, surface: np.ndarray, closing: np.ndarray, band_m: float) -> float:
@@ -253,20 +314,33 @@ class RectangleDetector(Detector):
             # The scene's points the hand could meet at any of this segment's grasps.
             centre_xy = segment.points[:, :2].mean(axis=0)
             reach = float(np.linalg.norm(segment.points[:, :2] - centre_xy, axis=1).max()) + HAND_REACH_M
-            nearby = scene_points[np.linalg.norm(scene_points[:, :2] - centre_xy, axis=1) <= reach]
+            nearby = _within(scene_points, centre_xy, reach)
             rows, cols = np.nonzero(mask)
             object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             found = [replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo)) for rect in found]  # full image
             order = list(range(len(found)))
-            if self.params.narrow_first_m is not None and len(found) > 1:
+            if len(found) > 1 and (self.params.narrow_first_m is not None or self.params.centred_first_m is not None):
                 directions = _closing_directions(found, depth_m, intrinsics, frame.camera_to_base)
-                order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
+                if self.params.narrow_first_m is not None:
+                    order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
+                if self.params.centred_first_m is not None:
+                    order = centred_first(order, directions, _surface_xy(found, depth_m, intrinsics, frame.camera_to_base),
+                                          footprint_centre(segment.points), self.params.centred_first_m)
+            attempts = [(walls[segment.segment_id], nearby)]
+            if self.params.fallback_visible_only and self.params.hidden_sides:
+                visible = inputs.segmentation.scene.points
+                attempts.append((np.zeros((0, 3)), _within(visible, centre_xy, reach)))
             kept = 0
-            for rank in order:
-                rect = found[rank]
-                pose = self._pose(rect, rank, counts, segment, walls[segment.segment_id], inputs, heights, floor_z,
-                                  object_height, nearby)
-                if pose is not None:
+            for attempt, (segment_walls, obstacles) in enumerate(attempts):
+                if kept:
+                    break
+                for rank in order:
+                    pose = self._pose(found[rank], rank, counts, segment, segment_walls, inputs, heights, floor_z,
+                                      object_height, obstacles)
+                    if pose is None:
+                        continue
+                    if attempt:
+                        pose = pose.model_copy(update={"extras": {**pose.extras, "visible_only": True}})
                     if kept:  # tried after the segment's earlier poses, so never ranked above them
                         pose = pose.model_copy(update={"score": min(pose.score, poses[-1].score)})
                     poses.append(pose)
@@ -274,6 +348,41 @@ class RectangleDetector(Detector):
                     if kept == self.params.top_k:
                         break
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
+
+    def _fit(self, position: np.ndarray, points: np.ndarray, approach: np.ndarray, closing_unit: np.ndarray,
+             opening: float, inputs: DetectionInput, scene_points: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+        """The grasp centre, opening and the opening the object needs for fingertips at ``position``
+        (before centring), or None when the object's ``points`` do not fit between the fingers or
+        the hand meets ``scene_points`` at every opening tried."""
+        # The fingers must clear what of the object stands between them: its points above the
+        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
+        # that opens to fit; one that cannot fit in the gripper is dropped.
+        relative = points - position
+        above = relative @ -approach >= -0.005  # at or above the fingertips
+        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
+        along = relative[above & band] @ closing_unit
+        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
+        if self.params.centre_on_object and len(along):
+            # Centre the fingers on what stands between them, so neither opens wider than it must.
+            low, high = float(along.min()), float(along.max())
+            position = position + closing_unit * (low + high) / 2
+            needed = high - low
+        width = max(opening, needed) + self.params.width_margin
+        if width > inputs.gripper.max_opening:
+            if needed + self.params.width_margin > inputs.gripper.max_opening:
+                return None
+            width = inputs.gripper.max_opening
+        widths = [width]
+        if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
+            widest = inputs.gripper.max_opening
+            widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
+        if self.params.check_collisions:
+            collides = hand_collisions(scene_points, position, approach, closing_unit, widths,
+                                       self.params.collision_clearance_m)
+            widths = [w for w, hit in zip(widths, collides) if not hit]
+            if not widths:
+                return None
+        return position, widths[0], needed
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, walls: np.ndarray,
               inputs: DetectionInput, heights: "_Heights", floor_z: float | None, object_height: float,
@@ -327,37 +436,25 @@ class RectangleDetector(Detector):
             palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
             descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
                                                            self.params.finger_band_m), palm_limit))
-        descend = max(0.0, min(descend, top_height - self.params.table_clearance))
-        position = surface + approach * descend
-        # The fingers must clear what of the object stands between them: its points above the
-        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
-        # that opens to fit; one that cannot fit in the gripper is dropped.
-        relative = (np.concatenate([segment.points, walls]) if len(walls) else segment.points) - position
-        above = relative @ -approach >= -0.005  # at or above the fingertips
-        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
-        along = relative[above & band] @ closing_unit
-        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
-        if self.params.centre_on_object and len(along):
-            # Centre the fingers on what stands between them, so neither opens wider than it must.
-            low, high = float(along.min()), float(along.max())
-            position = position + closing_unit * (low + high) / 2
-            needed = high - low
-        width = max(opening, needed) + self.params.width_margin
-        if width > inputs.gripper.max_opening:
-            if needed + self.params.width_margin > inputs.gripper.max_opening:
-                return None
-            width = inputs.gripper.max_opening
-        widths = [width]
-        if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
-            widest = inputs.gripper.max_opening
-            widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
-        if self.params.check_collisions:
-            collides = hand_collisions(scene_points, position, approach, closing_unit, widths,
-                                       self.params.collision_clearance_m)
-            widths = [w for w, hit in zip(widths, collides) if not hit]
-            if not widths:
-                return None
-        width = widths[0]
+        descends = [descend]
+        if self.params.deepest_bite_m is not None and mode == "down":
+            # Deepest first, as far as the fingers fit and the palm stays off the object's top.
+            palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
+            deepest = min(self.params.deepest_bite_m, palm_limit)
+            descends = [float(d) for d in np.arange(deepest, descend, -BITE_STEP_M)] + descends
+        points = np.concatenate([segment.points, walls]) if len(walls) else segment.points
+        seen = set()
+        for descend in descends:
+            descend = max(0.0, min(descend, top_height - self.params.table_clearance))
+            if round(descend, 6) in seen:
+                continue
+            seen.add(round(descend, 6))
+            fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
+            if fit is not None:
+                break
+        else:
+            return None
+        position, width, needed = fit
         return GraspPose.from_axes(
             position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
