@@ -1,15 +1,13 @@
-"""Detector rectangle, placing the grasp: lines through the footprint's centre first, the bite
-as deep as the hand fits."""
+"""Detector rectangle, placing the grasp: the bite as deep as the hand fits, and a second try
+against the visible points for an object its hidden walls leave without a grasp."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from synthetic import TABLE_HEIGHT, Box, box_of, segment_scene
 
 from grasp_daemon.types import DetectionInput, GripperLimits
-from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams, centred_first, footprint_centre
+from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams
 
 GRIPPER = GripperLimits(max_opening=0.08, finger_depth=0.04)
 
@@ -20,30 +18,6 @@ def _poses_of(boxes, target, **params):
     poses = RectangleDetector(RectangleParams(**params)).detect(inputs)
     segment_of = {segment.segment_id: box_of(segment, boxes) for segment in segmentation.segments}
     return [pose for pose in poses if segment_of[pose.segment_id] is target]
-
-
-def test_the_footprint_centre_is_the_hulls_not_the_mean_of_the_points_the_camera_saw():
-    """A 4 x 6 cm footprint centred at (0.5, 0.1), its front edge seen densely (as a camera
-    sees a side): the points' mean leans 2 cm to the front, the hull's centroid does not."""
-    outline = np.array([[0.48, 0.07], [0.52, 0.07], [0.52, 0.13], [0.48, 0.13]])
-    front = np.column_stack([np.full(200, 0.48), np.linspace(0.07, 0.13, 200)])
-    points = np.column_stack([np.concatenate([outline, front]), np.full(204, 0.66)])
-    assert points[:, 0].mean() < 0.4815
-    np.testing.assert_allclose(footprint_centre(points), [0.5, 0.1], atol=1e-9)
-    np.testing.assert_allclose(footprint_centre(points[:2]), points[:2, :2].mean(axis=0))  # no area: the mean
-
-
-def test_centred_first_tries_the_grasp_lines_nearest_the_centre_first_in_their_order():
-    """Object centre at the origin. Grasp lines along x through y = 0.03, 0.004, 0 (along y
-    at x = 0.02, i.e. 2 cm off), and along the diagonal through (0.01, 0.01) (on the centre)."""
-    diagonal = math.sqrt(0.5)
-    directions = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [diagonal, diagonal]])
-    centres = np.array([[0.0, 0.03], [0.05, 0.004], [-0.01, 0.0], [0.02, 0.0], [0.01, 0.01]])
-    order = [0, 1, 2, 3, 4]
-    assert centred_first(order, directions, centres, np.zeros(2), 0.005) == [1, 2, 4, 0, 3]
-    assert centred_first(order, directions, centres, np.zeros(2), 0.001) == [2, 4, 0, 1, 3]
-    assert centred_first([3, 0, 4, 2, 1], directions, centres, np.zeros(2), 0.025) == [3, 4, 2, 1, 0]
-    assert centred_first(order, directions, centres, np.zeros(2), 1.0) == order  # all within: unchanged
 
 
 def test_the_fingertips_bite_as_deep_as_the_hand_fits_up_to_the_deepest_bite():

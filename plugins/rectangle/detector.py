@@ -8,7 +8,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 from pydantic import Field, field_validator
 
@@ -88,11 +87,6 @@ class RectangleParams(StageParams):
         default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
                                          "wider than its narrowest (over the rectangles found) are tried first, in "
                                          "the model's order; null: the model's order only")
-    centred_first_m: float | None = Field(
-        default=None, ge=0, description="then, rectangles whose grasp passes at most this farther (m, across the "
-                                        "closing axis) from the object's footprint centre than the nearest one are "
-                                        "tried first: a grasp beside the centre lets the object turn between the "
-                                        "fingers as it is lifted; null: off")
     deepest_bite_m: float | None = Field(
         default=None, ge=0, description="approach down: the fingertips go as deep below the top surface as the "
                                          "hand check allows, up to this (m, in 5 mm steps), not shallower than "
@@ -188,45 +182,6 @@ def narrow_first(directions: np.ndarray, footprint_xy: np.ndarray, tolerance: fl
     return [int(i) for i in np.flatnonzero(narrow)] + [int(i) for i in np.flatnonzero(~narrow)]
 
 
-def _surface_xy(rects: list[FoundRectangle], depth_m: float, intrinsics: Intrinsics,
-                camera_to_base: np.ndarray) -> np.ndarray:
-    """(R, 2) base-frame x, y of the rectangles' centres, seen at ``depth_m``."""
-    centres = np.array([rect.centre for rect in rects], dtype=np.float64)
-    camera = np.column_stack([(centres[:, 0] - intrinsics.cx) / intrinsics.fx * depth_m,
-                              (centres[:, 1] - intrinsics.cy) / intrinsics.fy * depth_m, np.full(len(rects), depth_m)])
-    return transform_points(camera_to_base, camera)[:, :2]
-
-
-def footprint_centre(points: np.ndarray) -> np.ndarray:
-    """x, y of the centroid of the convex hull of an object's points' footprint: the camera sees
-    one side of an object, so the mean of its points leans towards the camera; the hull's area
-    centroid does not (and stands in for the centre of mass of an object of even density)."""
-    xy = points[:, :2]
-    if len(xy) < 3:
-        return xy.mean(axis=0)
-    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-    following = np.roll(hull, -1, axis=0)
-    cross = hull[:, 0] * following[:, 1] - following[:, 0] * hull[:, 1]
-    area = cross.sum() / 2
-    if abs(area) < 1e-12:
-        return xy.mean(axis=0)
-    return ((hull + following) * cross[:, None]).sum(axis=0) / (6 * area)
-
-
-def centred_first(order: list[int], directions: np.ndarray, centres_xy: np.ndarray, object_centre: np.ndarray,
-                  tolerance: float) -> list[int]:
-    """``order`` (indices of rectangles) with those whose grasp line (through ``centres_xy`` along
-    the closing ``directions``, (R, 2) unit) passes within ``tolerance`` m of the nearest one's
-    distance from ``object_centre`` first, each group in the given order.
-
-    Parallel fingers hold an object at two pads on one line: an object whose centre of mass is
-    off that line turns about it when lifted, and slips out (haf and agile grasp near the centre)."""
-    offset = centres_xy - object_centre
-    across = np.abs(offset[:, 0] * directions[:, 1] - offset[:, 1] * directions[:, 0])
-    near = across <= across.min() + tolerance
-    return [i for i in order if near[i]] + [i for i in order if not near[i]]
-
-
 def depth_below_widest(points: np.ndarray, surface: np.ndarray, closing: np.ndarray, band_m: float) -> float:
     """How far below ``surface`` (m, straight down) fingertips must go to pass the level where
     the object's ``points``, in the fingers' band (``band_m`` wide across the horizontal
@@ -319,13 +274,9 @@ class RectangleDetector(Detector):
             object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             found = [replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo)) for rect in found]  # full image
             order = list(range(len(found)))
-            if len(found) > 1 and (self.params.narrow_first_m is not None or self.params.centred_first_m is not None):
+            if self.params.narrow_first_m is not None and len(found) > 1:
                 directions = _closing_directions(found, depth_m, intrinsics, frame.camera_to_base)
-                if self.params.narrow_first_m is not None:
-                    order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
-                if self.params.centred_first_m is not None:
-                    order = centred_first(order, directions, _surface_xy(found, depth_m, intrinsics, frame.camera_to_base),
-                                          footprint_centre(segment.points), self.params.centred_first_m)
+                order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
             attempts = [(walls[segment.segment_id], nearby)]
             if self.params.fallback_visible_only and self.params.hidden_sides:
                 visible = inputs.segmentation.scene.points
