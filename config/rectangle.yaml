@@ -66,6 +66,7 @@ params:
       open_wide: true           # fully open if the hand check finds room, else halfway, else the fitted width
       below_widest: false       # true: fingertips at least just below where the object is widest between them
       narrow_first_m: 0.005     # rectangles closing across the narrowest footprint (within this, m) are tried first
+      fallback_visible_only: true   # hidden_sides: a segment left without a grasp by the walls is tried against the visible points
 
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m

@@ -27,7 +27,6 @@ MIN_SEGMENT_PIXELS = 20
 WIDEST_LEVEL_M = 0.005
 WIDEST_TOLERANCE_M = 0.002
 PALM_CLEARANCE_M = 0.005  # the palm's face stays this far above the object's top
-BITE_STEP_M = 0.005  # deepest_bite_m: the depths tried
 # Where _pose samples a rectangle's middle strip: a 7 × 7 grid, as fractions of its opening
 # (across the middle third) and of its plate length.
 _SAMPLES_ALONG, _SAMPLES_ACROSS = (grid.ravel() for grid in np.meshgrid(np.linspace(-1 / 6, 1 / 6, 7),
@@ -87,12 +86,8 @@ class RectangleParams(StageParams):
         default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
                                          "wider than its narrowest (over the rectangles found) are tried first, in "
                                          "the model's order; null: the model's order only")
-    deepest_bite_m: float | None = Field(
-        default=None, ge=0, description="approach down: the fingertips go as deep below the top surface as the "
-                                         "hand check allows, up to this (m, in 5 mm steps), not shallower than "
-                                         "grasp_depth; null: grasp_depth only")
     fallback_visible_only: bool = Field(
-        default=False, description="hidden_sides: a segment whose every grasp meets its walls (or a neighbour's) is "
+        default=True, description="hidden_sides: a segment whose every grasp meets its walls (or a neighbour's) is "
                                    "tried again against the visible points only, rather than left without a grasp")
 
     @field_validator("widths_px", "heights_px")
@@ -387,23 +382,10 @@ class RectangleDetector(Detector):
             palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
             descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
                                                            self.params.finger_band_m), palm_limit))
-        descends = [descend]
-        if self.params.deepest_bite_m is not None and mode == "down":
-            # Deepest first, as far as the fingers fit and the palm stays off the object's top.
-            palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
-            deepest = min(self.params.deepest_bite_m, palm_limit)
-            descends = [float(d) for d in np.arange(deepest, descend, -BITE_STEP_M)] + descends
+        descend = max(0.0, min(descend, top_height - self.params.table_clearance))
         points = np.concatenate([segment.points, walls]) if len(walls) else segment.points
-        seen = set()
-        for descend in descends:
-            descend = max(0.0, min(descend, top_height - self.params.table_clearance))
-            if round(descend, 6) in seen:
-                continue
-            seen.add(round(descend, 6))
-            fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
-            if fit is not None:
-                break
-        else:
+        fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
+        if fit is None:
             return None
         position, width, needed = fit
         return GraspPose.from_axes(
