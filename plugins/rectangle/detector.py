@@ -272,14 +272,14 @@ class RectangleDetector(Detector):
             if self.params.narrow_first_m is not None and len(found) > 1:
                 directions = _closing_directions(found, depth_m, intrinsics, frame.camera_to_base)
                 order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
-            attempts = [(walls[segment.segment_id], nearby)]
-            if self.params.fallback_visible_only and self.params.hidden_sides:
-                visible = inputs.segmentation.scene.points
-                attempts.append((np.zeros((0, 3)), _within(visible, centre_xy, reach)))
             kept = 0
-            for attempt, (segment_walls, obstacles) in enumerate(attempts):
+            for attempt in range(2 if self.params.fallback_visible_only and self.params.hidden_sides else 1):
                 if kept:
                     break
+                if attempt:  # nothing fitted beside the walls: the visible points alone
+                    segment_walls, obstacles = np.zeros((0, 3)), _within(inputs.segmentation.scene.points, centre_xy, reach)
+                else:
+                    segment_walls, obstacles = walls[segment.segment_id], nearby
                 for rank in order:
                     pose = self._pose(found[rank], rank, counts, segment, segment_walls, inputs, heights, floor_z,
                                       object_height, obstacles)
