@@ -86,6 +86,9 @@ class RectangleParams(StageParams):
         default=0.005, ge=0, description="rectangles closing across the object where its footprint is at most this "
                                          "wider than its narrowest (over the rectangles found) are tried first, in "
                                          "the model's order; null: the model's order only")
+    fallback_visible_only: bool = Field(
+        default=True, description="hidden_sides: a segment whose every grasp meets its walls (or a neighbour's) is "
+                                   "tried again against the visible points only, rather than left without a grasp")
 
     @field_validator("widths_px", "heights_px")
     @classmethod
@@ -136,6 +139,14 @@ class _Heights:
         base = transform_points(self.camera_to_base, camera)
         height = self.table.height_of(base) if self.table is not None else base[:, 2] - floor_z
         return np.where(z > 0, height, 0.0)
+
+
+def _within(points: np.ndarray, centre_xy: np.ndarray, radius: float) -> np.ndarray:
+    """The ``points`` within ``radius`` (m, horizontally) of ``centre_xy``: the square around it
+    first (two comparisons a point), the distance on what is in the square."""
+    xy = points[:, :2]
+    square = points[(np.abs(xy[:, 0] - centre_xy[0]) <= radius) & (np.abs(xy[:, 1] - centre_xy[1]) <= radius)]
+    return square[np.linalg.norm(square[:, :2] - centre_xy, axis=1) <= radius]
 
 
 def _closing_directions(rects: list[FoundRectangle], depth_m: float, intrinsics: Intrinsics,
@@ -253,7 +264,7 @@ class RectangleDetector(Detector):
             # The scene's points the hand could meet at any of this segment's grasps.
             centre_xy = segment.points[:, :2].mean(axis=0)
             reach = float(np.linalg.norm(segment.points[:, :2] - centre_xy, axis=1).max()) + HAND_REACH_M
-            nearby = scene_points[np.linalg.norm(scene_points[:, :2] - centre_xy, axis=1) <= reach]
+            nearby = _within(scene_points, centre_xy, reach)
             rows, cols = np.nonzero(mask)
             object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             found = [replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo)) for rect in found]  # full image
@@ -262,11 +273,20 @@ class RectangleDetector(Detector):
                 directions = _closing_directions(found, depth_m, intrinsics, frame.camera_to_base)
                 order = narrow_first(directions, segment.points[:, :2], self.params.narrow_first_m)
             kept = 0
-            for rank in order:
-                rect = found[rank]
-                pose = self._pose(rect, rank, counts, segment, walls[segment.segment_id], inputs, heights, floor_z,
-                                  object_height, nearby)
-                if pose is not None:
+            for attempt in range(2 if self.params.fallback_visible_only and self.params.hidden_sides else 1):
+                if kept:
+                    break
+                if attempt:  # nothing fitted beside the walls: the visible points alone
+                    segment_walls, obstacles = np.zeros((0, 3)), _within(inputs.segmentation.scene.points, centre_xy, reach)
+                else:
+                    segment_walls, obstacles = walls[segment.segment_id], nearby
+                for rank in order:
+                    pose = self._pose(found[rank], rank, counts, segment, segment_walls, inputs, heights, floor_z,
+                                      object_height, obstacles)
+                    if pose is None:
+                        continue
+                    if attempt:
+                        pose = pose.model_copy(update={"extras": {**pose.extras, "visible_only": True}})
                     if kept:  # tried after the segment's earlier poses, so never ranked above them
                         pose = pose.model_copy(update={"score": min(pose.score, poses[-1].score)})
                     poses.append(pose)
@@ -274,6 +294,41 @@ class RectangleDetector(Detector):
                     if kept == self.params.top_k:
                         break
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
+
+    def _fit(self, position: np.ndarray, points: np.ndarray, approach: np.ndarray, closing_unit: np.ndarray,
+             opening: float, inputs: DetectionInput, scene_points: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+        """The grasp centre, opening and the opening the object needs for fingertips at ``position``
+        (before centring), or None when the object's ``points`` do not fit between the fingers or
+        the hand meets ``scene_points`` at every opening tried."""
+        # The fingers must clear what of the object stands between them: its points above the
+        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
+        # that opens to fit; one that cannot fit in the gripper is dropped.
+        relative = points - position
+        above = relative @ -approach >= -0.005  # at or above the fingertips
+        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
+        along = relative[above & band] @ closing_unit
+        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
+        if self.params.centre_on_object and len(along):
+            # Centre the fingers on what stands between them, so neither opens wider than it must.
+            low, high = float(along.min()), float(along.max())
+            position = position + closing_unit * (low + high) / 2
+            needed = high - low
+        width = max(opening, needed) + self.params.width_margin
+        if width > inputs.gripper.max_opening:
+            if needed + self.params.width_margin > inputs.gripper.max_opening:
+                return None
+            width = inputs.gripper.max_opening
+        widths = [width]
+        if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
+            widest = inputs.gripper.max_opening
+            widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
+        if self.params.check_collisions:
+            collides = hand_collisions(scene_points, position, approach, closing_unit, widths,
+                                       self.params.collision_clearance_m)
+            widths = [w for w, hit in zip(widths, collides) if not hit]
+            if not widths:
+                return None
+        return position, widths[0], needed
 
     def _pose(self, rect: FoundRectangle, rank: int, counts, segment: Segment, walls: np.ndarray,
               inputs: DetectionInput, heights: "_Heights", floor_z: float | None, object_height: float,
@@ -328,36 +383,11 @@ class RectangleDetector(Detector):
             descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
                                                            self.params.finger_band_m), palm_limit))
         descend = max(0.0, min(descend, top_height - self.params.table_clearance))
-        position = surface + approach * descend
-        # The fingers must clear what of the object stands between them: its points above the
-        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
-        # that opens to fit; one that cannot fit in the gripper is dropped.
-        relative = (np.concatenate([segment.points, walls]) if len(walls) else segment.points) - position
-        above = relative @ -approach >= -0.005  # at or above the fingertips
-        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
-        along = relative[above & band] @ closing_unit
-        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
-        if self.params.centre_on_object and len(along):
-            # Centre the fingers on what stands between them, so neither opens wider than it must.
-            low, high = float(along.min()), float(along.max())
-            position = position + closing_unit * (low + high) / 2
-            needed = high - low
-        width = max(opening, needed) + self.params.width_margin
-        if width > inputs.gripper.max_opening:
-            if needed + self.params.width_margin > inputs.gripper.max_opening:
-                return None
-            width = inputs.gripper.max_opening
-        widths = [width]
-        if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
-            widest = inputs.gripper.max_opening
-            widths = [w for w in (widest, (widest + width) / 2) if w > width + 1e-6] + widths
-        if self.params.check_collisions:
-            collides = hand_collisions(scene_points, position, approach, closing_unit, widths,
-                                       self.params.collision_clearance_m)
-            widths = [w for w, hit in zip(widths, collides) if not hit]
-            if not widths:
-                return None
-        width = widths[0]
+        points = np.concatenate([segment.points, walls]) if len(walls) else segment.points
+        fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
+        if fit is None:
+            return None
+        position, width, needed = fit
         return GraspPose.from_axes(
             position, approach, closing_unit,
             width=width, score=rect.score, detector=self.name, frame_id=frame.header.frame_id,
