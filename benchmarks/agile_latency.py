@@ -37,8 +37,9 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--segmenter", default="convexity", help="segmentation plugin before the detector")
     parser.add_argument("--num-samples", type=int, help="override the detector's num_samples")
-    parser.add_argument("--model", default="default",
-                        help="grasp classifier as in params (default: the shipped one, as config/agile.yaml; none: geometric only)")
+    parser.add_argument("--model", default=None,
+                        help="grasp classifier as in params, for both configs (none: geometric only); "
+                        "by default each config's own, or the shipped one without --config")
     parser.add_argument("--profile", action="store_true", help="print the functions that take the time")
     parser.add_argument("--profile-lines", type=int, default=18, help="lines of the profile printed")
     parser.add_argument("--config", help="take agile's parameters from this daemon config (else the defaults)")
@@ -53,11 +54,13 @@ def main() -> None:
     detector_spec = stages[("detector", "agile")].spec
     segmenter = segmenter_spec.factory(segmenter_spec.params())
     def configured(path: str | None):
-        overrides = {"model": None if args.model == "none" else args.model}
+        overrides = {"model": "default"}
         if path is not None:
             from grasp_daemon.config import load_config
 
-            overrides = {**(load_config(path).params.get("detector", {}).get("agile") or {}), **overrides}
+            overrides = {**overrides, **(load_config(path).params.get("detector", {}).get("agile") or {})}
+        if args.model is not None:
+            overrides["model"] = None if args.model == "none" else args.model
         if args.num_samples is not None:
             overrides["num_samples"] = args.num_samples
         params = detector_spec.params(**overrides)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .features import FEATURE_COUNT
+from .forest import FOREST_FORMAT, GraspForest, load_forest
 
 MODEL_FORMAT = "grasp-daemon/agile-classifier/1"
 ARRAYS = ("mean", "scale", "coef", "intercept")
@@ -59,8 +60,9 @@ class GraspClassifier:
         path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
 
 
-def load_classifier(path: str | Path) -> GraspClassifier:
-    """The classifier in ``path`` (``.npz``) and its ``.json``; ``default`` is the shipped one."""
+def load_classifier(path: str | Path) -> "GraspClassifier | GraspForest":
+    """The classifier in ``path`` (``.npz``) and its ``.json`` (a logistic model or a forest,
+    by the JSON's ``format``); ``default`` is the shipped one."""
     path = SHIPPED_MODEL if str(path) == "default" else Path(path)
     meta_path = path.with_suffix(".json")
     try:
@@ -69,6 +71,8 @@ def load_classifier(path: str | Path) -> GraspClassifier:
         raise ModelError(f"agile model metadata {meta_path}: cannot read it ({error.strerror or error})") from None
     except json.JSONDecodeError as error:
         raise ModelError(f"agile model metadata {meta_path}: not JSON ({error})") from None
+    if isinstance(meta, dict) and meta.get("format") == FOREST_FORMAT:
+        return load_forest(path, ModelError)
     if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
         raise ModelError(f"agile model metadata {meta_path}: format is not {MODEL_FORMAT!r}")
     if meta.get("features") != FEATURE_COUNT:

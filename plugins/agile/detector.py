@@ -122,7 +122,7 @@ class AgileDetector(Detector):
                              params)
         if self.classifier is not None:
             features = self.features(hands, counts, handle_sizes, inputs.gripper.max_opening)
-            scores = scores * self.classifier.predict_proba(features)
+            scores = scores ** params.geometric_weight * self.classifier.predict_proba(features)
         header = inputs.frame.header
         poses = []
         def free_way_in(index: int) -> bool:

@@ -67,6 +67,10 @@ class AgileParams(StageParams):
     shallow_bite_factor: float = Field(
         default=0.6, ge=0, le=1, description="score factor of a bite of nothing, rising to 1 at max_bite (score.py)"
     )
+    geometric_weight: float = Field(
+        default=1.0, ge=0, le=1,
+        description="with a model: score = geometric score ** this x the model's probability (0: the model ranks alone)",
+    )
     max_grasps: int = Field(default=10, ge=1, description="best hands returned, one per handle")
     model: str | None = Field(
         default=None,
