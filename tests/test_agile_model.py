@@ -10,6 +10,7 @@ import pytest
 from grasp_daemon_plugins.agile import AgileDetector, AgileParams
 from grasp_daemon_plugins.agile.classifier import SHIPPED_MODEL, GraspClassifier, ModelError, load_classifier
 from grasp_daemon_plugins.agile.features import FEATURE_COUNT
+from grasp_daemon_plugins.agile.forest import GraspForest
 
 
 @pytest.fixture()
@@ -54,9 +55,13 @@ def test_a_model_of_the_wrong_shape_or_format_is_refused(saved_model):
         load_classifier(path)
 
 
-def test_the_shipped_model_loads_and_is_small():
+def test_the_shipped_model_is_a_small_forest_that_gives_probabilities():
     assert SHIPPED_MODEL.stat().st_size < 1_000_000
-    assert load_classifier("default").coef_.shape == (FEATURE_COUNT,)
+    shipped = load_classifier("default")
+    assert isinstance(shipped, GraspForest)
+    probabilities = shipped.predict_proba(np.random.default_rng(0).uniform(size=(50, FEATURE_COUNT)))
+    assert probabilities.shape == (50,) and np.all((probabilities >= 0) & (probabilities <= 1))
+    assert probabilities.std() > 0  # it tells hands apart
 
 
 @pytest.mark.sim

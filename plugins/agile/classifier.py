@@ -1,5 +1,6 @@
-"""The grasp classifier: logistic regression on standardised hand features (scikit-learn
-habits: parameters in ``__init__``, ``fit``, ``predict_proba``, ``score``).
+"""The grasp classifiers: logistic regression on standardised hand features here, a random
+forest in forest.py (the shipped one); scikit-learn habits: parameters in ``__init__``,
+``fit``, ``predict_proba``, ``score``.
 
 Saved as plain arrays (``.npz``, loaded with ``allow_pickle=False``) plus JSON metadata
 beside it (same name, ``.json``); :func:`load_classifier` checks both and refuses a wrong

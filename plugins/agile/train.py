@@ -1,9 +1,12 @@
 """``grasp-daemon train agile``: physics labels for this detector's own hands, and the classifier.
 
-Scenes of tuning objects (random_urdfs 000-399 by default) are rendered from the one
-camera the daemon has, segmented by the built-in mog2 + tabletop stages, and the
-detector's hands (geometric, no classifier) executed in the PyBullet gripper: lifted or
-not is the label.  Seeded: the same command gives the same model.
+Scenes of tuning objects (random_urdfs 000-399 and the standing shapes 0-39 by default),
+built as the judge's scenarios (sparse, standing, clutter) but from other seeds, are
+rendered from the one camera the daemon has, segmented by mog2 + ``convexity`` (as
+config/agile.yaml), and the detector's hands (geometric, no classifier) executed in the
+PyBullet gripper: lifted or not is the label.  The hold-out figure is object-wise: the
+hands on a fifth of the objects, none of which the held-out fit saw.  Seeded: the same
+command gives the same model.
 """
 
 from __future__ import annotations
@@ -33,50 +36,83 @@ def held_out(object_spec: str) -> list[str]:
     return refused
 
 
-def label_hands(object_spec: str, scenes: int, seed: int, hands_per_scene: int, progress: bool = True):
+def label_hands(object_spec: str, scenarios: list[str], scenes: int, seed: int, hands_per_scene: int,
+                segmentation: str = "convexity", progress: bool = True):
+    """Features, lifted labels and the object each hand was on (for an object-wise hold-out),
+    over ``scenes`` scenes of each of the judge's ``scenarios``."""
     from grasp_daemon.benchmark import scene_seeds
     from grasp_daemon.plugins import make_plugin_manager, registered_stages
     from grasp_daemon.protocol import decode_frame
     from grasp_daemon.sim.camera import frame_payload
     from grasp_daemon.sim.gripper import GraspSimulator
-    from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+    from grasp_daemon.sim.scenarios import scenario_scene_spec
+    from grasp_daemon.sim.scene import CameraSpec, TabletopScene
     from grasp_daemon.types import DetectionInput, GraspPose, GripperLimits
 
     from .detector import AgileDetector
 
     stages = registered_stages(make_plugin_manager())
     background_spec = stages[("background", "mog2")].spec
-    segmenter_spec = stages[("segmentation", "tabletop")].spec
+    segmenter_spec = stages[("segmentation", segmentation)].spec
     detector = AgileDetector(AgileParams())
     gripper = GripperLimits()
     rng = np.random.default_rng(seed)
-    features, labels = [], []
-    for index, scene_seed in enumerate(scene_seeds(seed, scenes)):
-        spec = SceneSpec.from_object_spec(object_spec, 3, scene_seed, camera=CameraSpec(width=320, height=240))
+    features, labels, objects = [], [], []
+    jobs = [(scenario, scene_seed) for scenario in scenarios for scene_seed in scene_seeds(seed, scenes)]
+    for index, (scenario, scene_seed) in enumerate(jobs):
+        spec = scenario_scene_spec(scenario, object_spec, scene_seed, CameraSpec(width=320, height=240))
         with TabletopScene(spec) as scene:
             background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
-            frame = decode_frame(frame_payload(scene.render(), 1, 1, "16UC1", False, scene.scene_description()))
+            rendering = scene.render()
+            frame = decode_frame(frame_payload(rendering, 1, 1, "16UC1", False, scene.scene_description()))
             description = scene.scene_description()
         model = background_spec.factory(background_spec.params())
         model.apply(background)
         foreground = model.apply(frame)
-        segmentation = segmenter_spec.factory(segmenter_spec.params()).segment(frame, foreground)
-        inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=gripper)
+        segmentation_result = segmenter_spec.factory(segmenter_spec.params()).segment(frame, foreground)
+        inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation_result, gripper=gripper)
         hands, counts, handle_sizes = detector.scored_hands(inputs)
         if not hands:
             continue
+        shown_object = {segment.segment_id: _shown_object(segment, rendering) for segment in segmentation_result.segments}
         chosen = rng.choice(len(hands), size=min(hands_per_scene, len(hands)), replace=False)
         with GraspSimulator.from_scene_description(description) as simulator:
             for i in chosen:
                 hand = hands[i]
                 pose = GraspPose.from_axes(hand.position, hand.approach, hand.closing, width=hand.width, score=0.0,
                                            detector="agile", frame_id=1, stamp_ns=1, segment_id=hand.segment_id)
-                labels.append(simulator.execute(pose).success)
+                labels.append(simulator.execute(pose, report_world=False).success)
+                objects.append(shown_object.get(hand.segment_id, ""))
         features.append(detector.features([hands[i] for i in chosen], counts[chosen], handle_sizes[chosen],
                                           gripper.max_opening))
         if progress:
-            click.echo(f"scene {index + 1}/{scenes}: {len(labels)} labels, {int(np.sum(labels))} lifted", err=True)
-    return np.concatenate(features), np.asarray(labels, dtype=bool)
+            click.echo(f"scene {index + 1}/{len(jobs)} ({scenario}): {len(labels)} labels, {int(np.sum(labels))} lifted",
+                       err=True)
+    return np.concatenate(features), np.asarray(labels, dtype=bool), np.asarray(objects)
+
+
+def _shown_object(segment, rendering) -> str:
+    """The object most of the segment's pixels show (the simulator's ground truth), '' if none."""
+    shown = rendering.labels[segment.pixels[:, 1], segment.pixels[:, 0]]
+    shown = shown[shown >= 0]
+    return rendering.object_names[int(np.bincount(shown).argmax())] if shown.size else ""
+
+
+def _auc(probabilities: np.ndarray, labels: np.ndarray) -> float | None:
+    """Area under the ROC curve: how well the probability ranks lifted hands above failed ones."""
+    if labels.all() or not labels.any():
+        return None
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(labels, probabilities))
+
+
+def object_holdout(objects: np.ndarray, seed: int, fraction: float = 0.2) -> np.ndarray:
+    """(N,) bool: the hands on a seeded ``fraction`` of the objects, held out together (a hand
+    on an object seen in training says little about new objects)."""
+    names = np.unique(objects)
+    held = np.random.default_rng(seed).permutation(len(names))[: max(1, int(round(fraction * len(names))))]
+    return np.isin(objects, names[held])
 
 
 def register(cli) -> None:
@@ -85,16 +121,32 @@ def register(cli) -> None:
                   help="model file (.npz; its .json is written beside it)")
     @click.option("--data", "data", type=click.Path(file_okay=False, path_type=Path), default=None,
                   help="keep the labelled hands here (labels.npz), and reuse them if present")
-    @click.option("--objects", "object_spec", default="random:0-399", show_default=True, help="tuning objects only")
-    @click.option("--scenes", type=click.IntRange(min=1), default=60, show_default=True)
+    @click.option("--objects", "object_spec", default="random:0-399,standing:0-39", show_default=True,
+                  help="tuning objects only")
+    @click.option("--scenarios", default="sparse,standing,clutter", show_default=True,
+                  help="the judge's scenarios the scenes are built as (comma-separated)")
+    @click.option("--segmentation", default="convexity", show_default=True, help="as config/agile.yaml")
+    @click.option("--scenes", type=click.IntRange(min=1), default=50, show_default=True, help="per scenario")
     @click.option("--hands-per-scene", type=click.IntRange(min=1), default=12, show_default=True)
     @click.option("--seed", type=int, default=1, show_default=True,
                   help="scene seeds of scene_seeds(SEED): 1, so they differ from the benchmark's default 0")
+    @click.option("--kind", type=click.Choice(["forest", "logistic"]), default="forest", show_default=True,
+                  help="a random forest (the shipped model) or logistic regression")
     @click.option("--C", "C", type=click.FloatRange(min=0, min_open=True), default=0.001, show_default=True,
-                  help="inverse regularisation strength")
-    def train_agile(out, data, object_spec, scenes, hands_per_scene, seed, C) -> None:
+                  help="logistic: inverse regularisation strength")
+    @click.option("--trees", type=click.IntRange(min=1, max=1000), default=100, show_default=True, help="forest: trees")
+    @click.option("--min-leaf", type=click.IntRange(min=1), default=5, show_default=True,
+                  help="forest: fewest hands in a leaf")
+    def train_agile(out, data, object_spec, scenarios, segmentation, scenes, hands_per_scene, seed, kind, C, trees,
+                    min_leaf) -> None:
         """Label agile's own hands in simulation and fit its grasp classifier."""
         from .classifier import GraspClassifier
+        from .forest import GraspForest
+
+        def make_model():
+            if kind == "forest":
+                return GraspForest(n_estimators=trees, min_samples_leaf=min_leaf, random_state=seed)
+            return GraspClassifier(C=C)
 
         refused = held_out(object_spec)
         if refused:
@@ -104,23 +156,26 @@ def register(cli) -> None:
         reused = cached is not None and cached.is_file()
         if reused:
             with np.load(cached, allow_pickle=False) as arrays:
-                features, labels = arrays["features"], arrays["labels"]
+                features, labels, objects = arrays["features"], arrays["labels"], arrays["objects"]
         else:
-            features, labels = label_hands(object_spec, scenes, seed, hands_per_scene)
+            scenario_list = [name.strip() for name in scenarios.split(",") if name.strip()]
+            features, labels, objects = label_hands(object_spec, scenario_list, scenes, seed, hands_per_scene, segmentation)
             if cached is not None:
                 data.mkdir(parents=True, exist_ok=True)
-                np.savez(cached, features=features, labels=labels)
+                np.savez(cached, features=features, labels=labels, objects=objects)
         if labels.all() or not labels.any():
             raise click.ClickException(f"all {len(labels)} labels are {bool(labels[0])}: nothing to learn from")
-        order = np.random.default_rng(seed).permutation(len(labels))
-        split = int(0.8 * len(labels))
-        train, test = order[:split], order[split:]
-        held = GraspClassifier(C=C).fit(features[train], labels[train])
+        test = object_holdout(objects, seed)
+        train = ~test
+        held = make_model().fit(features[train], labels[train])
         accuracy = held.score(features[test], labels[test])
-        classifier = GraspClassifier(C=C).fit(features, labels)
+        auc = _auc(held.predict_proba(features[test]), labels[test])
+        classifier = make_model().fit(features, labels)
         classifier.save(out, {
-            "objects": object_spec, "scenes": scenes, "hands_per_scene": hands_per_scene, "seed": seed,
-            "labels_reused_from": str(cached) if reused else None, "examples": int(len(labels)), "positives": int(labels.sum()), "holdout_accuracy": accuracy,
+            "kind": kind, "objects": object_spec, "scenarios": scenarios, "segmentation": segmentation, "scenes": scenes, "hands_per_scene": hands_per_scene, "seed": seed,
+            "labels_reused_from": str(cached) if reused else None, "examples": int(len(labels)), "positives": int(labels.sum()), "holdout_accuracy": accuracy, "holdout_auc": auc,
+            "holdout_hands": int(test.sum()), "holdout_positive_rate": float(labels[test].mean()) if test.any() else None,
         })
-        click.echo(f"{len(labels)} hands, {int(labels.sum())} lifted; accuracy on a 20 % hold-out {accuracy:.3f}; "
-                   f"wrote {out} and {out.with_suffix('.json')}")
+        click.echo(f"{len(labels)} hands, {int(labels.sum())} lifted; on the hands of a 20 % hold-out of the objects "
+                   f"accuracy {accuracy:.3f} (lifted rate there {labels[test].mean():.3f}), ROC AUC "
+                   f"{'n/a' if auc is None else f'{auc:.3f}'}; wrote {out} and {out.with_suffix('.json')}")
