@@ -79,17 +79,28 @@ def add_commands(cli) -> None:
     @click.option("--select/--no-select", default=False, show_default=True,
                   help="choose C, the grade gap and the feature groups by object-wise cross-validation on the "
                        "training part first (the test part is used once, for the chosen setting)")
+    @click.option("--grid-labels/--no-grid-labels", default=False, show_default=True,
+                  help="also score against denser ground truth: each test object's grid of top-down grasps, "
+                       "executed in the simulator (cached in DIR/rectangle_grid)")
+    @click.option("--grid-spacing", default=0.01, show_default=True, type=click.FloatRange(min=0.002),
+                  help="m between the grid grasps' centres")
+    @click.option("--physics/--no-physics", default=False, show_default=True,
+                  help="also execute each test image's top rectangle in the simulator (a physics top-1, "
+                       "reported beside seed 000's metric)")
     @click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path))
     def evaluate_rectangle(data, workers, perturbations, perturb_failures, groups, C, seed, split_kind, ablation,
-                           test_share, select, json_out):
+                           test_share, select, grid_labels, grid_spacing, physics, json_out):
         """Top-1 rectangle accuracy (seed 000 §6) on a held-out share of the images or objects."""
         from grasp_daemon_plugins.rectangle import search as S
+        from grasp_daemon_plugins.rectangle.grid_labels import GridSettings
         from grasp_daemon_plugins.rectangle.training import SELECTION_GRID, evaluate
 
         train, perturbation = _settings(groups, C, seed, perturbations, perturb_failures)
         candidates = [type(train)(**(train.__dict__ | grid)) for grid in SELECTION_GRID] if select else None
+        grid = GridSettings(spacing_m=grid_spacing, seed=seed) if grid_labels else None
         report = evaluate(list(data), split_kind, perturbation, train, S.SearchSettings(), ablation=ablation,
-                          workers=workers, test_share=test_share, candidates=candidates, progress=True)
+                          workers=workers, test_share=test_share, candidates=candidates, grid=grid,
+                          physics=physics, progress=True)
         click.echo(f"split {split_kind}: {report['train_images']} train images, {report['test_images']} test images "
                    f"({report['test_objects']} objects); setting {report['train']}")
         low, high = report["wilson_95"]
@@ -98,6 +109,21 @@ def add_commands(cli) -> None:
         if "fixed_rectangle_baseline" in report:
             base = report["fixed_rectangle_baseline"]
             click.echo(f"fixed-rectangle baseline {base['overlap']:.3f} / {base['jaccard']:.3f}")
+        click.echo(f"misses by kind: {report['misses']['counts']}")
+        if "physics_top1" in report:
+            top = report["physics_top1"]
+            low, high = top["wilson_95"]
+            click.echo(f"physics top-1: {top['lifted']}/{top['images']} top rectangles lift ({top['top1_lifted']:.3f} "
+                       f"[{low:.3f}, {high:.3f}]); misses that lift: {top.get('misses_lifted')}")
+        if "with_grid_labels" in report:
+            dense = report["with_grid_labels"]
+            low, high = dense["wilson_95"]
+            click.echo(f"with grid labels ({report['grid']['positives_recorded']} -> {report['grid']['positives_with_grid']} "
+                       f"positive rectangles): top-1 {dense['top1_accuracy']:.3f} [{low:.3f}, {high:.3f}] (seed 000 metric), "
+                       f"{dense['top1_accuracy_jaccard']:.3f} (Jaccard); misses by kind: {dense['misses']['counts']}")
+            if "fixed_rectangle_baseline" in dense:
+                base = dense["fixed_rectangle_baseline"]
+                click.echo(f"fixed-rectangle baseline with grid labels {base['overlap']:.3f} / {base['jaccard']:.3f}")
         if json_out is not None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
             json_out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")

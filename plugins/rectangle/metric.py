@@ -69,3 +69,30 @@ def matches(predicted: np.ndarray, truth: np.ndarray, variant: str = "overlap") 
 def correct(predicted: np.ndarray, truths: np.ndarray, variant: str = "overlap") -> bool:
     """Seed 000: compare with every ground-truth rectangle and keep the best."""
     return any(matches(predicted, truth, variant) for truth in np.asarray(truths).reshape(-1, 4, 2))
+
+
+MISS_KINDS = ("negative", "angle", "plate", "unlabelled")
+
+
+def miss_kind(predicted: np.ndarray, positives: np.ndarray, negatives: np.ndarray) -> str | None:
+    """Why a predicted rectangle is wrong under seed 000's metric, or None when it is right.
+
+    ``negative``: it matches a labelled failed rectangle (a ranking error); ``angle``: it covers
+    more than half of itself with a positive, but every such positive closes more than 30° away;
+    ``plate``: within 30° of a positive whose rectangle holds its centre, but less than half of it
+    is covered (the prediction is wider across the fingers, or longer, than the label);
+    ``unlabelled``: near no positive, by place and angle (a grasp nobody executed, or a bad one)."""
+    positives = np.asarray(positives).reshape(-1, 4, 2)
+    negatives = np.asarray(negatives).reshape(-1, 4, 2)
+    if correct(predicted, positives):
+        return None
+    if correct(predicted, negatives):
+        return "negative"
+    if any(overlap_on_predicted(predicted, truth) > MIN_OVERLAP for truth in positives):
+        return "angle"
+    centre = np.asarray(predicted, dtype=np.float64).mean(axis=0)
+    for truth in positives:
+        inside = cv2.pointPolygonTest(_polygon(truth), (float(centre[0]), float(centre[1])), False) >= 0
+        if inside and angle_difference_deg(closing_angle(predicted), closing_angle(truth)) < MAX_ANGLE_DEG:
+            return "plate"
+    return "unlabelled"

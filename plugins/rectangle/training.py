@@ -8,7 +8,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from grasp_daemon_plugins.rectangle import metric as M
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import find_rectangles
 from grasp_daemon_plugins.rectangle.grading import GradedImage, Perturbation, load_grades
+from grasp_daemon_plugins.rectangle.grid_labels import GridSettings, execute_in_images, load_grid_labels, rectangle_grasp
 from grasp_daemon_plugins.rectangle.ranking import RankSVM, RectangleModel
 
 log = logging.getLogger(__name__)
@@ -280,6 +281,7 @@ class SearchCase:
     obj: S.ObjectImage
     positive: np.ndarray  # (P, 4, 2) rectangles that lifted
     max_width_px: float | None
+    negative: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))  # (Q, 4, 2) rectangles that failed (only for the miss breakdown)
 
 
 def search_cases(directories: list[Path], image_ids) -> list[SearchCase]:
@@ -295,21 +297,116 @@ def search_cases(directories: list[Path], image_ids) -> list[SearchCase]:
         camera, table = _image_context(directories[index], image)
         obj = object_image(image, camera, table)
         max_width = None if camera is None else 0.08 * camera["intrinsics"]["fx"] / obj.depth_m
-        cases.append(SearchCase(int(image_id), " ".join(image.objects) or image.name, obj, image.positive, max_width))
+        cases.append(SearchCase(int(image_id), " ".join(image.objects) or image.name, obj, image.positive, max_width,
+                                image.negative))
     return cases
+
+
+def with_grid_labels(directories: list[Path], cases: list[SearchCase], grid: GridSettings, workers: int = 1,
+                     progress: bool = False) -> list[SearchCase]:
+    """The cases with each image's grid grasps (:mod:`grid_labels`) added to its labelled
+    rectangles: those that lifted to the positives, the others to the negatives."""
+    by_directory: dict[int, list[int]] = {}
+    for case in cases:
+        index, number = divmod(case.image_id, IMAGE_ID_STRIDE)
+        by_directory.setdefault(index, []).append(number)
+    labels = {index: load_grid_labels(directories[index], numbers, grid, workers=workers, progress=progress)
+              for index, numbers in by_directory.items()}
+    dense = []
+    for case in cases:
+        index, number = divmod(case.image_id, IMAGE_ID_STRIDE)
+        rectangles, lifted = labels[index][number]
+        dense.append(replace(case, positive=np.concatenate([case.positive.reshape(-1, 4, 2), rectangles[lifted]]),
+                             negative=np.concatenate([case.negative.reshape(-1, 4, 2), rectangles[~lifted]])))
+    return dense
+
+
+def top1_rectangles(model: RectangleModel, cases: list[SearchCase], settings: S.SearchSettings,
+                    rerank: int = 300) -> list[np.ndarray | None]:
+    """The corners (4, 2) of the search's best rectangle of each case (None when it finds none)."""
+    best = []
+    for case in cases:
+        found, _ = find_rectangles(case.obj, model, settings, rerank, 1, 10.0, case.max_width_px)
+        best.append(found[0].corners() if found else None)
+    return best
+
+
+def hits_of(rectangles: list[np.ndarray | None], cases: list[SearchCase]) -> np.ndarray:
+    """(len(cases), 2) bool: whether each predicted rectangle is right under seed 000's metric
+    (column 0) and the Jaccard variant (column 1)."""
+    hits = np.zeros((len(cases), 2), dtype=bool)
+    for row, (corners, case) in enumerate(zip(rectangles, cases)):
+        if corners is not None:
+            hits[row] = [M.correct(corners, case.positive, variant) for variant in ("overlap", "jaccard")]
+    return hits
 
 
 def top1_hits(model: RectangleModel, cases: list[SearchCase], settings: S.SearchSettings,
               rerank: int = 300) -> np.ndarray:
     """(len(cases), 2) bool: whether the search's best rectangle of each case is right under
     seed 000's metric (column 0) and the Jaccard variant (column 1)."""
-    hits = np.zeros((len(cases), 2), dtype=bool)
-    for row, case in enumerate(cases):
-        found, _ = find_rectangles(case.obj, model, settings, rerank, 1, 10.0, case.max_width_px)
-        if found:
-            corners = found[0].corners()
-            hits[row] = [M.correct(corners, case.positive, variant) for variant in ("overlap", "jaccard")]
-    return hits
+    return hits_of(top1_rectangles(model, cases, settings, rerank), cases)
+
+
+def physics_top1(directories: list[Path], cases: list[SearchCase], rectangles: list[np.ndarray | None],
+                 misses: dict | None = None, workers: int = 1) -> dict:
+    """Each case's predicted rectangle executed in the simulator as a straight-down grasp
+    (:func:`grid_labels.rectangle_grasp`): the share that lifts, and how many of each kind of
+    miss (``misses``: :func:`miss_breakdown`'s) lift all the same."""
+    jobs, rows = [], []
+    for row, (corners, case) in enumerate(zip(rectangles, cases)):
+        if corners is None:
+            continue
+        index, number = divmod(case.image_id, IMAGE_ID_STRIDE)
+        directory = Path(directories[index])
+        meta = json.loads((directory / GRASPS_FOLDER / f"{cornell.image_stem(number)}.json").read_text())
+        camera, table = meta["camera"], meta["table_height"]
+        grasp = rectangle_grasp(corners, case.obj.xyz, case.obj.mask & case.obj.valid, camera, table, 0.08)
+        if grasp is not None:
+            jobs.append((directory / GRASPS_FOLDER / f"{cornell.image_stem(number)}.npz", grasp))
+            rows.append(row)
+    by_image: dict[Path, list[int]] = {}  # one simulator per image
+    for job, (npz, _) in enumerate(jobs):
+        by_image.setdefault(npz, []).append(job)
+    lifted = np.zeros(len(cases), dtype=bool)
+    outcomes = execute_in_images([(npz, [jobs[j][1] for j in members]) for npz, members in by_image.items()], workers)
+    for members, outcome in zip(by_image.values(), outcomes):
+        for job, success in zip(members, outcome):
+            lifted[rows[job]] = success
+    n = len(cases)
+    report = {"lifted": int(lifted.sum()), "images": n, "top1_lifted": float(lifted.mean()) if n else 0.0,
+              "wilson_95": list(wilson_interval(int(lifted.sum()), n)), "no_grasp": n - len(rows),
+              "per_image": {str(case.image_id): bool(hit) for case, hit in zip(cases, lifted)}}
+    if misses is not None:
+        by_id = {case.image_id: bool(hit) for case, hit in zip(cases, lifted)}
+        kinds: dict[str, list[int]] = {}
+        for miss in misses["misses"]:
+            counts = kinds.setdefault(miss["kind"], [0, 0])
+            counts[0] += by_id[miss["image"]]
+            counts[1] += 1
+        report["misses_lifted"] = {kind: {"lifted": a, "of": b} for kind, (a, b) in kinds.items()}
+        right = [case.image_id for case in cases if case.image_id not in {m["image"] for m in misses["misses"]}]
+        report["hits_lifted"] = {"lifted": int(sum(by_id[i] for i in right)), "of": len(right)}
+    return report
+
+
+def miss_breakdown(rectangles: list[np.ndarray | None], cases: list[SearchCase]) -> dict:
+    """How many predictions miss, by :func:`metric.miss_kind` (``none``: no rectangle found),
+    and each miss (image, object, kind, the predicted rectangle's centre, angle, opening, plate)."""
+    counts = {kind: 0 for kind in (*M.MISS_KINDS, "none")}
+    misses = []
+    for corners, case in zip(rectangles, cases):
+        kind = "none" if corners is None else M.miss_kind(corners, case.positive, case.negative)
+        if kind is None:
+            continue
+        counts[kind] += 1
+        entry = {"image": case.image_id, "object": case.name, "kind": kind}
+        if corners is not None:
+            p = cornell.rectangle_params(corners)
+            entry |= {"centre_px": [round(c, 1) for c in p.center], "angle_deg": round(math.degrees(p.angle), 1),
+                      "opening_px": round(p.opening, 1), "plate_px": round(p.plate, 1)}
+        misses.append(entry)
+    return {"counts": counts, "misses": misses}
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
@@ -380,16 +477,20 @@ def _figures(hits: np.ndarray, cases: list[SearchCase]) -> dict:
 def evaluate(directories: list[Path], split_kind: str, perturbation: Perturbation, train: TrainSettings,
              settings: S.SearchSettings, rerank: int = 300, ablation: bool = True, workers: int = 1,
              test_share: float = 0.2, candidates: list[TrainSettings] | None = None, folds: int = 3,
-             progress: bool = False) -> dict:
+             grid: GridSettings | None = None, physics: bool = False, progress: bool = False) -> dict:
     """Train on one part, report top-1 rectangle accuracy on the other (seed 000 §6).
 
     With ``candidates``, the setting is first chosen by object-wise cross-validation on the
-    training part only; the test part is then used once, for the chosen setting (and the ablation)."""
+    training part only; the test part is then used once, for the chosen setting (and the ablation).
+    With ``grid``, every figure is also given against the test images' labels plus their grid
+    grasps (:mod:`grid_labels`, under ``with_grid_labels``): the same metric on denser ground truth.
+    With ``physics``, the chosen setting's top rectangles are also executed (:func:`physics_top1`)."""
     directories = [Path(d) for d in ([directories] if isinstance(directories, (str, Path)) else directories)]
     data = load_features(directories, perturbation, settings, workers=workers, progress=progress)
     train_images, test_images = split(data, split_kind, test_share=test_share, seed=train.seed)
     train_rows = np.isin(data.image, train_images)
     tests = search_cases(directories, test_images)
+    dense = with_grid_labels(directories, tests, grid, workers, progress) if grid is not None else None
     report: dict = {"data": [str(d) for d in directories], "split": split_kind, "test_share": test_share,
                     "train_images": int(len(train_images)), "test_images": len(tests),
                     "test_objects": len({case.name for case in tests}),
@@ -412,17 +513,41 @@ def evaluate(directories: list[Path], split_kind: str, perturbation: Perturbatio
     for groups in group_sets:
         start = time.process_time()
         model = fit(data, TrainSettings(**(asdict(train) | {"groups": groups})), train_rows)
-        results["+".join(groups)] = _figures(top1_hits(model, tests, settings, rerank), tests) | {
-            "cpu_s": round(time.process_time() - start, 1)}
+        best = top1_rectangles(model, tests, settings, rerank)
+        name = "+".join(groups)
+        results[name] = _figures(hits_of(best, tests), tests) | {"misses": miss_breakdown(best, tests)}
+        if dense is not None:
+            results[name]["with_grid_labels"] = _figures(hits_of(best, dense), dense) | {
+                "misses": miss_breakdown(best, dense)}
+        if physics and groups == tuple(train.groups):
+            results[name]["physics_top1"] = physics_top1(directories, tests, best, results[name]["misses"], workers)
+            if dense is not None:
+                results[name]["with_grid_labels"]["physics_top1"] = physics_top1(
+                    directories, dense, best, results[name]["with_grid_labels"]["misses"], workers)
+        results[name]["cpu_s"] = round(time.process_time() - start, 1)
         if progress:
-            r = results["+".join(groups)]
-            print(f"{'+'.join(groups):<32} top-1 {r['top1_accuracy']:.3f}  jaccard {r['top1_accuracy_jaccard']:.3f}")
+            r = results[name]
+            extra = f"  with grid labels {r['with_grid_labels']['top1_accuracy']:.3f}" if dense is not None else ""
+            print(f"{name:<32} top-1 {r['top1_accuracy']:.3f}  jaccard {r['top1_accuracy_jaccard']:.3f}{extra}  "
+                  f"misses {r['misses']['counts']}", flush=True)
     main = results["+".join(train.groups)]
     report |= {"groups": list(train.groups)} | {k: v for k, v in main.items() if k != "cpu_s"}
-    report["ablation"] = {k: {m: v[m] for m in ("top1_accuracy", "top1_accuracy_jaccard", "wilson_95")}
-                          for k, v in results.items()}
+    summary = ("top1_accuracy", "top1_accuracy_jaccard", "wilson_95")
+    report["ablation"] = {k: {m: v[m] for m in summary} | (
+        {"with_grid_labels": {m: v["with_grid_labels"][m] for m in summary}} if dense is not None else {})
+        for k, v in results.items()}
     truths = [case.positive for case in tests]
     if truths:
         report["fixed_rectangle_baseline"] = {variant: _fixed_rectangle_baseline(truths, variant)
                                               for variant in ("overlap", "jaccard")}
+    if dense is not None:
+        report["grid"] = asdict(grid) | {
+            "positives_recorded": int(sum(len(c.positive) for c in tests)),
+            "positives_with_grid": int(sum(len(c.positive) for c in dense)),
+            "negatives_recorded": int(sum(len(c.negative) for c in tests)),
+            "negatives_with_grid": int(sum(len(c.negative) for c in dense))}
+        if truths:
+            report["with_grid_labels"]["fixed_rectangle_baseline"] = {
+                variant: _fixed_rectangle_baseline([case.positive for case in dense], variant)
+                for variant in ("overlap", "jaccard")}
     return report

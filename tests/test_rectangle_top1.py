@@ -1,0 +1,98 @@
+"""Detector rectangle, top-1 evaluation: why a miss misses, dense grid labels, the physics top-1."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from grasp_daemon.cornell import rectangle_corners, rectangle_params
+from grasp_daemon_plugins.rectangle import metric as M
+from grasp_daemon_plugins.rectangle.grid_labels import GridSettings, grid_grasps
+
+
+def _rect(center, angle_deg, opening=40.0, plate=20.0):
+    a = math.radians(angle_deg)
+    return rectangle_corners(np.array(center, dtype=float), np.array([math.cos(a), math.sin(a)]), opening, plate)
+
+
+def test_a_miss_is_told_apart_as_a_labelled_failure_a_wrong_angle_a_too_big_plate_or_unlabelled():
+    positive = np.stack([_rect((100, 100), 0)])
+    negative = np.stack([_rect((300, 100), 0)])
+
+    assert M.miss_kind(_rect((100, 100), 10), positive, negative) is None  # right
+    assert M.miss_kind(_rect((300, 100), 0), positive, negative) == "negative"
+    assert M.miss_kind(_rect((100, 100), 60), positive, negative) == "angle"  # place right, 60° off
+    # Right place and angle, but the plate is 50 px across the label's 20: 40 % of it covered.
+    assert M.miss_kind(_rect((100, 100), 0, plate=50), positive, negative) == "plate"
+    assert M.miss_kind(_rect((100, 300), 0), positive, negative) == "unlabelled"
+    # A labelled failure at the same place wins over the other explanations.
+    assert M.miss_kind(_rect((100, 100), 60), positive, np.stack([_rect((100, 100), 60)])) == "negative"
+
+
+def test_the_grid_covers_every_cell_of_a_box_at_every_angle_with_fitted_openings():
+    # A 4 cm (x) by 6 cm (y) box, 3 cm high, on a table at z = 0.6: its top face's points.
+    xs, ys = np.meshgrid(np.arange(0.0, 0.0401, 0.002), np.arange(0.0, 0.0601, 0.002))
+    top = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.63)])
+    settings = GridSettings(spacing_m=0.02, angles=2, max_grasps=1000)
+
+    grasps = grid_grasps(top, 0.6, settings, 0.08, 0.045, 0.021, np.random.default_rng(0))
+
+    cells = len(np.unique(np.floor(top[:, :2] / 0.02), axis=0))
+    assert len(grasps.width) == cells * 2  # every cell, both closing axes
+    np.testing.assert_allclose(grasps.position[:, 2], 0.61)  # 2 cm below the top
+    along_x = np.abs(grasps.closing[:, 0]) > 0.99
+    # Closing along x from a centre at x: the opening spans the box's farther edge twice, plus 1 cm.
+    expected = np.minimum(2 * np.maximum(grasps.position[along_x, 0], 0.04 - grasps.position[along_x, 0]) + 0.01, 0.08)
+    np.testing.assert_allclose(grasps.width[along_x], expected, atol=1e-9)
+    assert (grasps.width[~along_x] <= 0.08).all() and (grasps.width[~along_x] > 0.06).all()  # 6 cm side, capped at 8
+    thinned = grid_grasps(top, 0.6, GridSettings(spacing_m=0.02, angles=2, max_grasps=5), 0.08, 0.045, 0.021,
+                          np.random.default_rng(0))
+    assert len(thinned.width) == 5
+
+
+@pytest.mark.sim
+def test_grid_labels_and_the_physics_top1_on_a_generated_image(tmp_path):
+    from grasp_daemon.cli import main
+    from grasp_daemon.dataset import load_scene_grasps
+    from grasp_daemon_plugins.rectangle.grid_labels import GRID_FOLDER, load_grid_labels, rectangle_grasp
+    from grasp_daemon_plugins.rectangle.training import physics_top1, search_cases
+
+    data = tmp_path / "data"
+    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", "standing:0-39", "--scenes", "1",
+                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", "3",
+                                       "--width", "320", "--height", "240", "--out", str(data)])
+    assert result.exit_code == 0, result.output
+    settings = GridSettings(spacing_m=0.015, angles=4, max_grasps=24)
+
+    labels = load_grid_labels(data, [0], settings)
+    rectangles, lifted = labels[0]
+    assert len(rectangles) == 24 and lifted.any()  # a standing shape: some grid grasps lift it
+    assert (rectangles >= 0).all() and (rectangles[..., 0] <= 319).all() and (rectangles[..., 1] <= 239).all()
+    cached = (data / GRID_FOLDER / "pcd0000.npz").stat().st_mtime_ns
+    again = load_grid_labels(data, [0], settings)
+    assert (data / GRID_FOLDER / "pcd0000.npz").stat().st_mtime_ns == cached  # read back, not re-executed
+    np.testing.assert_array_equal(again[0][1], lifted)
+
+    # The image's positive rectangles executed again, as the detector makes a grasp of a
+    # rectangle, mostly lift; a rectangle off the object makes no grasp.
+    case = search_cases([data], [0])[0]
+    assert len(case.positive)
+    # A rectangle made of a recorded straight-down grasp turns back into that grasp: same
+    # closing axis, same place across the table (the depth and opening are the detector's).
+    recorded = load_scene_grasps(data / "grasps" / "pcd0000.npz")
+    meta = recorded.metadata
+    for row in np.flatnonzero(recorded.rectangle_label == 1):
+        position, closing, _ = rectangle_grasp(recorded.rectangle[row], case.obj.xyz, case.obj.mask & case.obj.valid,
+                                               meta["camera"], meta["table_height"], 0.08)
+        assert abs(closing @ recorded.closing_axis[row]) > 0.98
+        across = np.cross([0.0, 0.0, -1.0], closing)
+        assert abs((position - recorded.position[row]) @ across) < 0.01  # the camera ray meets the surface, not the centre
+    positives = physics_top1([data], [case] * len(case.positive), list(case.positive))
+    assert positives["top1_lifted"] >= 0.6 and positives["no_grasp"] == 0, positives
+    off = case.positive[0] + np.array([0.0, 200.0 if case.positive[0][:, 1].mean() < 120 else -200.0])
+    assert physics_top1([data], [case], [off]) | {"per_image": None} == {
+        "lifted": 0, "images": 1, "top1_lifted": 0.0, "wilson_95": [0.0, pytest.approx(0.7935, abs=1e-3)],
+        "no_grasp": 1, "per_image": None}
