@@ -53,18 +53,41 @@ def test_the_grid_covers_every_cell_of_a_box_at_every_angle_with_fitted_openings
     assert len(thinned.width) == 5
 
 
-@pytest.mark.sim
-def test_grid_labels_and_the_physics_top1_on_a_generated_image(tmp_path):
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
     from grasp_daemon.cli import main
+
+    data = tmp_path_factory.mktemp("top1") / "data"
+    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", "standing:0-39", "--scenes", "2",
+                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", "3",
+                                       "--width", "320", "--height", "240", "--out", str(data)])
+    assert result.exit_code == 0, result.output
+    return data
+
+
+@pytest.mark.sim
+def test_features_from_two_processes_are_those_of_one(generated):
+    from grasp_daemon_plugins.rectangle import search as S
+    from grasp_daemon_plugins.rectangle.grading import Perturbation, load_grades
+    from grasp_daemon_plugins.rectangle.training import _extract_features
+
+    graded = load_grades(generated, Perturbation(executions=0))
+    one = _extract_features(generated, graded, S.SearchSettings())
+    two = _extract_features(generated, graded, S.SearchSettings(), workers=2)
+
+    assert len(np.unique(one.image)) == 2 and len(one.grades) == sum(len(g.grades) for g in graded.values())
+    for name in ("strips", "fpfh", "grades", "image"):
+        np.testing.assert_array_equal(getattr(two, name), getattr(one, name))
+    assert two.objects == one.objects
+
+
+@pytest.mark.sim
+def test_grid_labels_and_the_physics_top1_on_a_generated_image(generated):
     from grasp_daemon.dataset import load_scene_grasps
     from grasp_daemon_plugins.rectangle.grid_labels import GRID_FOLDER, load_grid_labels, rectangle_grasp
     from grasp_daemon_plugins.rectangle.training import physics_top1, search_cases
 
-    data = tmp_path / "data"
-    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", "standing:0-39", "--scenes", "1",
-                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", "3",
-                                       "--width", "320", "--height", "240", "--out", str(data)])
-    assert result.exit_code == 0, result.output
+    data = generated
     settings = GridSettings(spacing_m=0.015, angles=4, max_grasps=24)
 
     labels = load_grid_labels(data, [0], settings)

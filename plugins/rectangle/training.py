@@ -7,6 +7,7 @@ import hashlib
 import json
 import logging
 import math
+import multiprocessing
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -141,7 +142,7 @@ FEATURE_VERSION = 2
 
 
 def extract_features(directory: Path, graded: dict[int, GradedImage], settings: S.SearchSettings,
-                     progress: bool = False) -> ImageFeatures:
+                     progress: bool = False, workers: int = 1) -> ImageFeatures:
     """Features of every graded rectangle; cached next to the grades, keyed by the search
     settings and a hash of the grades (a second train or evaluate on the same data reuses them)."""
     from grasp_daemon.npz import write_npz
@@ -159,7 +160,7 @@ def extract_features(directory: Path, graded: dict[int, GradedImage], settings: 
             with np.load(cache.with_suffix(".npz"), allow_pickle=False) as data:
                 return ImageFeatures(np.array(data["strips"]), np.array(data["fpfh"]), np.array(data["grades"]),
                                      np.array(data["image"]), {int(k): v for k, v in meta["objects"].items()})
-    features = _extract_features(directory, graded, settings, progress)
+    features = _extract_features(directory, graded, settings, progress, workers)
     if cache.parent.is_dir():
         write_npz(cache.with_suffix(".npz"), {"strips": features.strips, "fpfh": features.fpfh,
                                               "grades": features.grades, "image": features.image})
@@ -167,32 +168,53 @@ def extract_features(directory: Path, graded: dict[int, GradedImage], settings: 
     return features
 
 
+_WORKER_DATASETS: dict[str, cornell.CornellDataset] = {}  # a feature worker's open directories (it lives for one extraction)
+
+
+def _image_features(job: tuple[str, int, np.ndarray, np.ndarray, S.SearchSettings], dataset=None):
+    """(strips, fpfh, object name) of one image's graded rectangles, or None when the search has
+    no crop of it."""
+    directory, number, rectangles, _, settings = job
+    if dataset is None:
+        dataset = _WORKER_DATASETS.setdefault(directory, open_images(Path(directory)))
+    image = dataset.image(number)
+    camera, table = _image_context(Path(directory), image)
+    obj = object_image(image, camera, table)
+    params = [cornell.rectangle_params(r) for r in rectangles]
+    crop = S.build_crop(obj, settings, ALL_GROUPS, extra_region=rectangles.reshape(-1, 2))
+    if crop is None:
+        return None
+    rects = S.from_image(crop, np.array([p.center for p in params]), np.array([p.angle for p in params]),
+                         np.array([p.opening for p in params]), np.array([p.plate for p in params]))
+    s, f = S.direct_strip_histograms(crop, rects)
+    return s.astype(np.float32), f.astype(np.float32), " ".join(image.objects) or image.name
+
+
 def _extract_features(directory: Path, graded: dict[int, GradedImage], settings: S.SearchSettings,
-                      progress: bool = False) -> ImageFeatures:
+                      progress: bool = False, workers: int = 1) -> ImageFeatures:
     dataset = open_images(directory)
+    jobs = [(str(directory), number, graded[number].rectangles, graded[number].grades, settings)
+            for number in dataset.numbers if number in graded and len(graded[number].grades)]
     strips, fpfh, grades, images, objects = [], [], [], [], {}
-    for done, number in enumerate(dataset.numbers, 1):
-        item = graded.get(number)
-        if item is None or len(item.grades) == 0:
-            continue
-        image = dataset.image(number)
-        camera, table = _image_context(directory, image)
-        obj = object_image(image, camera, table)
-        params = [cornell.rectangle_params(r) for r in item.rectangles]
-        centre = np.array([p.center for p in params])
-        crop = S.build_crop(obj, settings, ALL_GROUPS, extra_region=item.rectangles.reshape(-1, 2))
-        if crop is None:
-            continue
-        rects = S.from_image(crop, centre, np.array([p.angle for p in params]), np.array([p.opening for p in params]),
-                             np.array([p.plate for p in params]))
-        s, f = S.direct_strip_histograms(crop, rects)
-        strips.append(s.astype(np.float32))
-        fpfh.append(f.astype(np.float32))
-        grades.append(item.grades)
-        images.append(np.full(len(item.grades), number))
-        objects[number] = " ".join(image.objects) or image.name
+
+    def keep(job, result, done):
+        if result is not None:
+            strips.append(result[0])
+            fpfh.append(result[1])
+            grades.append(job[3])
+            images.append(np.full(len(job[3]), job[1]))
+            objects[job[1]] = result[2]
         if progress:
-            print(f"\rfeatures {done}/{len(dataset.numbers)} images", end="", flush=True)
+            print(f"\rfeatures {done}/{len(jobs)} images", end="", flush=True)
+
+    if workers > 1 and len(jobs) > 1:
+        # Images are independent; map keeps their order, so the features are the same as with one process.
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            for done, (job, result) in enumerate(zip(jobs, pool.imap(_image_features, jobs, chunksize=4)), 1):
+                keep(job, result, done)
+    else:
+        for done, job in enumerate(jobs, 1):
+            keep(job, _image_features(job, dataset), done)
     if progress:
         print()
     if not strips:
@@ -268,7 +290,7 @@ def load_features(directories: list[Path], perturbation: Perturbation, settings:
     parts = []
     for directory in directories:
         graded = load_grades(directory, perturbation, workers=workers, progress=progress)
-        parts.append(extract_features(directory, graded, settings, progress=progress))
+        parts.append(extract_features(directory, graded, settings, progress=progress, workers=workers))
     return ImageFeatures.concatenate(parts)
 
 
