@@ -15,6 +15,9 @@ A grid grasp is built as ``dataset generate`` builds its fitted top-down grasps:
 plus ``margin_m``.  Labels are cached as ``DIR/rectangle_grid/pcdNNNN.npz`` (plain arrays)
 with the settings in ``DIR/rectangle_grid/grid.json``; a cache made with other settings is
 recomputed.
+
+The physics top-1 (``evaluate rectangle --physics``) executes a predicted rectangle in the same
+simulator: :func:`rectangle_grasp` turns it into the straight-down grasp the detector would make.
 """
 
 from __future__ import annotations
