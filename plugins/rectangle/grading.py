@@ -100,6 +100,25 @@ def _grade_job(job: tuple[str, str, dict]) -> None:
     write_npz(Path(out), {"rectangles": rectangles, "grades": grades})
 
 
+def run_image_jobs(function, jobs: list, workers: int, progress: bool, done_word: str) -> None:
+    """``function`` over per-image ``jobs`` (it writes its own file), in ``workers`` spawned processes,
+    printing "<done_word> N/M images" as they finish."""
+    def report(done: int) -> None:
+        if progress:
+            print(f"\r{done_word} {done}/{len(jobs)} images", end="", flush=True)
+
+    if workers > 1:
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            for done, _ in enumerate(pool.imap_unordered(function, jobs), 1):
+                report(done)
+    else:
+        for done, job in enumerate(jobs, 1):
+            function(job)
+            report(done)
+    if progress:
+        print()
+
+
 def load_grades(directory: Path | str, perturbation: Perturbation, workers: int = 1,
                 progress: bool = False) -> dict[int, GradedImage]:
     """Graded rectangles of every image of a Cornell-layout directory, keyed by image number."""
@@ -131,18 +150,7 @@ def load_grades(directory: Path | str, perturbation: Perturbation, workers: int 
             jobs.append((str(labels_folder / f"{stem}.npz"), str(out), settings))
     if jobs:
         log.info("grading %d images with %d perturbed executions per rectangle", len(jobs), perturbation.executions)
-        if workers > 1:
-            with multiprocessing.get_context("spawn").Pool(workers) as pool:
-                for done, _ in enumerate(pool.imap_unordered(_grade_job, jobs), 1):
-                    if progress:
-                        print(f"\rgraded {done}/{len(jobs)} images", end="", flush=True)
-        else:
-            for done, job in enumerate(jobs, 1):
-                _grade_job(job)
-                if progress:
-                    print(f"\rgraded {done}/{len(jobs)} images", end="", flush=True)
-        if progress:
-            print()
+        run_image_jobs(_grade_job, jobs, workers, progress, "graded")
     graded = {}
     for number in numbers:
         with np.load(cache / f"{cornell.image_stem(number)}.npz", allow_pickle=False) as data:

@@ -34,6 +34,7 @@ from grasp_daemon import cornell
 from grasp_daemon.dataset import GRASPS_FOLDER, grasp_rectangle, load_scene_grasps
 from grasp_daemon.npz import write_npz
 from grasp_daemon.types import Intrinsics
+from grasp_daemon_plugins.rectangle.grading import run_image_jobs
 
 GRID_FOLDER = "rectangle_grid"
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -154,18 +155,7 @@ def load_grid_labels(directory: Path | str, numbers, settings: GridSettings, wor
     jobs = [(str(directory / GRASPS_FOLDER / f"{cornell.image_stem(n)}.npz"), str(cache / f"{cornell.image_stem(n)}.npz"),
              wanted) for n in numbers if not (cache / f"{cornell.image_stem(n)}.npz").is_file()]
     if jobs:
-        if workers > 1:
-            with multiprocessing.get_context("spawn").Pool(workers) as pool:
-                for done, _ in enumerate(pool.imap_unordered(_label_job, jobs), 1):
-                    if progress:
-                        print(f"\rgrid-labelled {done}/{len(jobs)} images", end="", flush=True)
-        else:
-            for done, job in enumerate(jobs, 1):
-                _label_job(job)
-                if progress:
-                    print(f"\rgrid-labelled {done}/{len(jobs)} images", end="", flush=True)
-        if progress:
-            print()
+        run_image_jobs(_label_job, jobs, workers, progress, "grid-labelled")
     labels = {}
     for n in numbers:
         with np.load(cache / f"{cornell.image_stem(n)}.npz", allow_pickle=False) as data:
