@@ -70,7 +70,7 @@ from grasp_daemon.geometry import (
 )
 from grasp_daemon.npz import write_npz
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, parse_object_spec
-from grasp_daemon.types import ExecutionReason
+from grasp_daemon.types import ExecutionReason, SceneDescription, SceneObject
 
 log = logging.getLogger(__name__)
 
@@ -683,6 +683,14 @@ class SceneGrasps:
         """(points, normals) of object ``index``."""
         chosen = self.cloud_object == index
         return self.cloud_points[chosen], self.cloud_normals[chosen]
+
+    def scene_description(self) -> SceneDescription:
+        """The scene at its start state (table and objects), to execute grasps on it again."""
+        fields = set(SceneObject.model_fields)
+        return SceneDescription(
+            seed=self.metadata.get("scene_seed"), table_height=self.metadata["table_height"],
+            objects=[SceneObject(**{k: v for k, v in obj.items() if k in fields}) for obj in self.metadata["objects"]],
+        )
 
 
 _GRASP_COLUMNS = {

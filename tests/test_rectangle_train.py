@@ -73,3 +73,16 @@ def test_top_down_data_gives_every_grasp_a_rectangle_and_grades_in_thirds(tmp_pa
         lifted = grades[recorded.astype(bool)]
         assert np.isin(np.round(lifted * 3), [1, 2, 3]).all(), lifted  # 1 + 2 executions: thirds, at least one
     assert sum(g.grades.size for g in graded.values()) > 0
+
+
+def test_a_per_image_cache_made_with_other_settings_is_emptied_and_one_with_the_same_is_kept(tmp_path):
+    from grasp_daemon_plugins.rectangle.grading import open_image_cache
+
+    cache = tmp_path / "rectangle_grades"
+    open_image_cache(cache, "grades.json", {"executions": 2})
+    (cache / "pcd0000.npz").write_bytes(b"graded")
+    open_image_cache(cache, "grades.json", {"executions": 2})
+    assert (cache / "pcd0000.npz").read_bytes() == b"graded"
+    open_image_cache(cache, "grades.json", {"executions": 1})
+    assert not (cache / "pcd0000.npz").exists()
+    assert json.loads((cache / "grades.json").read_text()) == {"executions": 1}

@@ -61,15 +61,11 @@ def _rotate_about(vector: np.ndarray, axis: np.ndarray, angle: float) -> np.ndar
 def grade_scene(npz_path: Path, perturbation: Perturbation) -> tuple[np.ndarray, np.ndarray]:
     """(rectangles (R, 4, 2), grades (R,)) of one image's rectangles, executing the perturbations."""
     from grasp_daemon.sim.gripper import GraspSimParams, GraspSimulator
-    from grasp_daemon.types import GraspPose, SceneDescription, SceneObject
+    from grasp_daemon.types import GraspPose
 
     labels = load_scene_grasps(npz_path)
     rows = np.nonzero(labels.rectangle_label >= 0)[0]
-    fields = set(SceneObject.model_fields)
-    description = SceneDescription(
-        seed=labels.metadata.get("scene_seed"), table_height=labels.metadata["table_height"],
-        objects=[SceneObject(**{k: v for k, v in obj.items() if k in fields}) for obj in labels.metadata["objects"]],
-    )
+    description = labels.scene_description()
     rng = np.random.default_rng([perturbation.seed, int(labels.metadata.get("scene_index", 0))])
     successes = labels.success[rows].astype(np.float64)
     if perturbation.executions and len(rows):
@@ -98,6 +94,17 @@ def _grade_job(job: tuple[str, str, dict]) -> None:
     npz, out, perturbation = job
     rectangles, grades = grade_scene(Path(npz), Perturbation(**perturbation))
     write_npz(Path(out), {"rectangles": rectangles, "grades": grades})
+
+
+def open_image_cache(cache: Path, settings_name: str, settings: dict) -> None:
+    """Make the per-image cache folder; its ``pcd*.npz`` files made with other settings than
+    ``settings`` (kept in ``settings_name`` beside them) are deleted, to be computed again."""
+    cache.mkdir(exist_ok=True)
+    settings_file = cache / settings_name
+    if settings_file.is_file() and json.loads(settings_file.read_text()) != settings:
+        for stale in cache.glob("pcd*.npz"):
+            stale.unlink()
+    settings_file.write_text(json.dumps(settings, indent=2, sort_keys=True) + "\n")
 
 
 def run_image_jobs(function, jobs: list, workers: int, progress: bool, done_word: str) -> None:
@@ -135,13 +142,8 @@ def load_grades(directory: Path | str, perturbation: Perturbation, workers: int 
             graded[number] = GradedImage(number, rectangles, grades)
         return graded
     cache = directory / GRADES_FOLDER
-    cache.mkdir(exist_ok=True)
-    settings_file = cache / "grades.json"
     settings = asdict(perturbation)
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != settings:
-        for stale in cache.glob("pcd*.npz"):
-            stale.unlink()
-    settings_file.write_text(json.dumps(settings, indent=2, sort_keys=True) + "\n")
+    open_image_cache(cache, "grades.json", settings)
     jobs = []
     for number in numbers:
         stem = cornell.image_stem(number)

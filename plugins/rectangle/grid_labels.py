@@ -22,7 +22,6 @@ simulator: :func:`rectangle_grasp` turns it into the straight-down grasp the det
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing
 from dataclasses import asdict, dataclass
@@ -34,7 +33,7 @@ from grasp_daemon import cornell
 from grasp_daemon.dataset import GRASPS_FOLDER, grasp_rectangle, load_scene_grasps
 from grasp_daemon.npz import write_npz
 from grasp_daemon.types import Intrinsics
-from grasp_daemon_plugins.rectangle.grading import run_image_jobs
+from grasp_daemon_plugins.rectangle.grading import open_image_cache, run_image_jobs
 
 GRID_FOLDER = "rectangle_grid"
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -99,7 +98,7 @@ def label_image(npz_path: Path, settings: GridSettings) -> tuple[np.ndarray, np.
 
     labels = load_scene_grasps(npz_path)
     meta = labels.metadata
-    description = _scene_description(meta)
+    description = labels.scene_description()
     params = GraspSimParams()
     gripper = params.gripper
     intrinsics = Intrinsics(**meta["camera"]["intrinsics"])
@@ -144,13 +143,8 @@ def load_grid_labels(directory: Path | str, numbers, settings: GridSettings, wor
     computed where the cache lacks them."""
     directory = Path(directory)
     cache = directory / GRID_FOLDER
-    cache.mkdir(exist_ok=True)
-    settings_file = cache / "grid.json"
     wanted = asdict(settings)
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != wanted:
-        for stale in cache.glob("pcd*.npz"):
-            stale.unlink()
-    settings_file.write_text(json.dumps(wanted, indent=2, sort_keys=True) + "\n")
+    open_image_cache(cache, "grid.json", wanted)
     numbers = [int(n) for n in numbers]
     jobs = [(str(directory / GRASPS_FOLDER / f"{cornell.image_stem(n)}.npz"), str(cache / f"{cornell.image_stem(n)}.npz"),
              wanted) for n in numbers if not (cache / f"{cornell.image_stem(n)}.npz").is_file()]
@@ -228,7 +222,7 @@ def execute_grasps(npz_path: Path, grasps: list[tuple[np.ndarray, np.ndarray, fl
     from grasp_daemon.sim.gripper import GraspSimParams, GraspSimulator
     from grasp_daemon.types import GraspPose
 
-    description = _scene_description(load_scene_grasps(npz_path).metadata)
+    description = load_scene_grasps(npz_path).scene_description()
     simulator = GraspSimulator.from_scene_description(description, GraspSimParams())
     try:
         return [simulator.execute(GraspPose.from_axes(position, DOWN, closing, width=float(width), score=0.0,
@@ -236,15 +230,6 @@ def execute_grasps(npz_path: Path, grasps: list[tuple[np.ndarray, np.ndarray, fl
                                   report_world=False).success for position, closing, width in grasps]
     finally:
         simulator.close()
-
-
-def _scene_description(meta: dict):
-    from grasp_daemon.types import SceneDescription, SceneObject
-
-    fields = set(SceneObject.model_fields)
-    return SceneDescription(
-        seed=meta.get("scene_seed"), table_height=meta["table_height"],
-        objects=[SceneObject(**{k: v for k, v in obj.items() if k in fields}) for obj in meta["objects"]])
 
 
 def _execute_job(job: tuple[str, list]) -> list[bool]:
