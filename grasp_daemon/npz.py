@@ -28,6 +28,17 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
             archive.writestr(info, buffer.getvalue())
 
 
+def write_model_files(path: Path | str, arrays: dict[str, np.ndarray], metadata: dict) -> tuple[Path, Path]:
+    """A model as ``PATH.npz`` (plain arrays, :func:`write_npz`) and ``PATH.json`` (its metadata),
+    the pair :func:`read_model_files` reads; returns both paths."""
+    npz_path = Path(path).with_suffix(".npz")
+    npz_path.parent.mkdir(parents=True, exist_ok=True)
+    write_npz(npz_path, arrays)
+    json_path = npz_path.with_suffix(".json")
+    json_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    return npz_path, json_path
+
+
 def check_arrays(arrays: dict[str, np.ndarray], spec: dict[str, tuple[str, int]]) -> None:
     """Each array named in ``spec`` (name: (dtype kind "i" or "f", number of dimensions)) is there,
     of that kind and rank, and finite if float; ``ValueError`` names the first that is not."""

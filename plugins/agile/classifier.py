@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp_daemon.npz import write_model_files
+
 from .features import FEATURE_COUNT
 from .forest import FOREST_FORMAT, GraspForest, load_forest
 
@@ -54,11 +56,9 @@ class GraspClassifier:
         return float(np.mean((self.predict_proba(features) >= 0.5) == np.asarray(labels, dtype=bool)))
 
     def save(self, path: Path, metadata: dict) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, mean=self.mean_, scale=self.scale_, coef=self.coef_, intercept=np.array([self.intercept_]))
         meta = {"format": MODEL_FORMAT, "features": FEATURE_COUNT, "C": self.C, **metadata}
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+        write_model_files(path, {"mean": self.mean_, "scale": self.scale_, "coef": self.coef_,
+                                 "intercept": np.array([self.intercept_])}, meta)
 
 
 def load_classifier(path: str | Path) -> "GraspClassifier | GraspForest":

@@ -10,12 +10,11 @@ objects' hands better than the logistic model (docs/benchmarks.md, ``## agile``)
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from grasp_daemon.npz import read_model_files, write_npz
+from grasp_daemon.npz import read_model_files, write_model_files
 
 from .features import FEATURE_COUNT
 
@@ -85,14 +84,11 @@ class GraspForest:
         return float(np.mean((self.predict_proba(features) >= 0.5) == np.asarray(labels, dtype=bool)))
 
     def save(self, path: Path, metadata: dict) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_npz(path, {"feature": self.feature_, "threshold": self.threshold_, "left": self.left_,
-                         "right": self.right_, "value": self.value_, "roots": self.roots_})
         meta = {"format": FOREST_FORMAT, "features": FEATURE_COUNT, "n_estimators": self.n_estimators,
                 "min_samples_leaf": self.min_samples_leaf, "max_features": self.max_features,
                 "random_state": self.random_state, **metadata}
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+        write_model_files(path, {"feature": self.feature_, "threshold": self.threshold_, "left": self.left_,
+                                 "right": self.right_, "value": self.value_, "roots": self.roots_}, meta)
 
 
 def load_forest(path: Path | str, error: type[Exception]) -> GraspForest:

@@ -8,14 +8,13 @@ feature rectangles inside the window -- and refuses a bad file with
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from grasp_daemon.npz import read_model_files
+from grasp_daemon.npz import read_model_files, write_model_files
 from grasp_daemon_plugins.haf.classifier import HafClassifier
 from grasp_daemon_plugins.haf.features import MAX_REGIONS, UNKNOWN_BANDS, FeatureSet, relative_heights
 
@@ -48,17 +47,12 @@ class HafModel:
         return self.classifier.decision_function(self.features.compute(relative_heights(heights, *self.height_range), unknown))
 
     def save(self, path: Path | str) -> tuple[Path, Path]:
-        npz_path = Path(path).with_suffix(".npz")
-        json_path = npz_path.with_suffix(".json")
         arrays = {"rectangles": self.features.rectangles, "weights": self.features.weights, "bands": self.features.bands,
                   "height_range": np.asarray(self.height_range, dtype=np.float64)}
         arrays.update(self.classifier.arrays())
         # The decision runs in float32 anyway; float32 support vectors halve the file.
         arrays["support_vectors"] = arrays["support_vectors"].astype(np.float32)
-        npz_path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(npz_path, **arrays)
-        json_path.write_text(json.dumps({"format": FORMAT, **self.metadata}, indent=2, sort_keys=True) + "\n")
-        return npz_path, json_path
+        return write_model_files(path, arrays, {"format": FORMAT, **self.metadata})
 
 
 _ARRAYS = {  # name: (dtype kind, number of dimensions)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grasp_daemon.npz import write_npz
+from grasp_daemon.npz import write_model_files
 from grasp_daemon_plugins.rectangle.features import FeatureGroups
 
 MODEL_FORMAT = "grasp-daemon/rectangle-model/1"
@@ -148,13 +148,10 @@ class RectangleModel:
         """Write ``PATH.npz`` (plain arrays) and ``PATH.json`` (metadata); returns both paths."""
         base = Path(path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        base.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: np.asarray(getattr(self, name), dtype=np.float64) for name in _ARRAYS}
-        write_npz(base.with_suffix(".npz"), arrays)  # pinned zip timestamps: same model, same bytes
         meta = {"format": MODEL_FORMAT, "groups": list(self.groups.names), "feature_size": self.groups.size,
                 "linear_size": self.groups.linear_size} | self.metadata
-        base.with_suffix(".json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-        return base.with_suffix(".npz"), base.with_suffix(".json")
+        return write_model_files(base, arrays, meta)  # pinned zip timestamps: same model, same bytes
 
     @classmethod
     def load(cls, path: Path | str) -> "RectangleModel":

@@ -15,14 +15,13 @@ and the problem.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from grasp_daemon.npz import read_model_files, write_npz
+from grasp_daemon.npz import read_model_files, write_model_files
 from grasp_daemon_plugins.shape_context.depth_profile import FEATURES as DEPTH_FEATURES
 
 FORMAT = "grasp-daemon/shape-context-model/1"
@@ -106,14 +105,9 @@ class ShapeContextModel:
         }
 
     def save(self, path: Path | str) -> tuple[Path, Path]:
-        npz_path = Path(path).with_suffix(".npz")
-        json_path = npz_path.with_suffix(".json")
-        npz_path.parent.mkdir(parents=True, exist_ok=True)
-        write_npz(npz_path, self.arrays())
         header = {"format": FORMAT, "classes": list(self.classes), "groups": list(self.groups),
                   "outline_points": self.outline_points}
-        json_path.write_text(json.dumps({**self.metadata, **header}, indent=2, sort_keys=True) + "\n")
-        return npz_path, json_path
+        return write_model_files(path, self.arrays(), {**self.metadata, **header})
 
 
 _ARRAYS = {  # name: (dtype kind, number of dimensions)
