@@ -199,6 +199,33 @@ def depth_below_widest(points: np.ndarray, surface: np.ndarray, closing: np.ndar
     return (widest + 1) * WIDEST_LEVEL_M
 
 
+def fit_between_fingers(points: np.ndarray, position: np.ndarray, approach: np.ndarray, closing_unit: np.ndarray,
+                        opening: float, band_m: float, width_margin: float, max_opening: float,
+                        centre_on_object: bool = True) -> tuple[np.ndarray, float, float] | None:
+    """(grasp centre, opening, the opening the object needs) for fingertips at ``position`` closing
+    along ``closing_unit`` at a rectangle's ``opening`` (m); None when the object's ``points`` do not fit.
+
+    The fingers must clear what of the object stands between them: its points above the
+    fingertips, in the fingers' band (``band_m`` across the closing axis), along the closing
+    axis.  A rectangle narrower than that opens to fit; one that cannot fit in the gripper is dropped."""
+    relative = points - position
+    above = relative @ -approach >= -0.005  # at or above the fingertips
+    band = np.abs(relative @ _cross(approach, closing_unit)) <= band_m / 2
+    along = relative[above & band] @ closing_unit
+    needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
+    if centre_on_object and len(along):
+        # Centre the fingers on what stands between them, so neither opens wider than it must.
+        low, high = float(along.min()), float(along.max())
+        position = position + closing_unit * (low + high) / 2
+        needed = high - low
+    width = max(opening, needed) + width_margin
+    if width > max_opening:
+        if needed + width_margin > max_opening:
+            return None
+        width = max_opening
+    return position, width, needed
+
+
 def load_model(name: str) -> RectangleModel:
     return RectangleModel.load(DEFAULT_MODEL if name == "default" else Path(name))
 
@@ -300,24 +327,11 @@ class RectangleDetector(Detector):
         """The grasp centre, opening and the opening the object needs for fingertips at ``position``
         (before centring), or None when the object's ``points`` do not fit between the fingers or
         the hand meets ``scene_points`` at every opening tried."""
-        # The fingers must clear what of the object stands between them: its points above the
-        # fingertips, in the fingers' band, along the closing axis.  A rectangle narrower than
-        # that opens to fit; one that cannot fit in the gripper is dropped.
-        relative = points - position
-        above = relative @ -approach >= -0.005  # at or above the fingertips
-        band = np.abs(relative @ _cross(approach, closing_unit)) <= self.params.finger_band_m / 2
-        along = relative[above & band] @ closing_unit
-        needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
-        if self.params.centre_on_object and len(along):
-            # Centre the fingers on what stands between them, so neither opens wider than it must.
-            low, high = float(along.min()), float(along.max())
-            position = position + closing_unit * (low + high) / 2
-            needed = high - low
-        width = max(opening, needed) + self.params.width_margin
-        if width > inputs.gripper.max_opening:
-            if needed + self.params.width_margin > inputs.gripper.max_opening:
-                return None
-            width = inputs.gripper.max_opening
+        fitted = fit_between_fingers(points, position, approach, closing_unit, opening, self.params.finger_band_m,
+                                     self.params.width_margin, inputs.gripper.max_opening, self.params.centre_on_object)
+        if fitted is None:
+            return None
+        position, width, needed = fitted
         widths = [width]
         if self.params.open_wide:  # widest first: the fingers then also clear what the camera does not see
             widest = inputs.gripper.max_opening

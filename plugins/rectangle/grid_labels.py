@@ -200,19 +200,12 @@ def rectangle_grasp(corners: np.ndarray, xyz: np.ndarray, mask: np.ndarray, came
     closing /= opening
     top_height = surface[2] - table_height
     position = surface + DOWN * max(0.0, min(grasp_depth * finger_depth, top_height - table_clearance))
-    relative = xyz[mask] - position
-    band = (relative[:, 2] >= -0.005) & (np.abs(relative @ np.cross(DOWN, closing)) <= finger_band_m / 2)
-    along = relative[band] @ closing
-    needed = 0.0
-    if len(along):
-        low, high = float(along.min()), float(along.max())
-        position = position + closing * (low + high) / 2
-        needed = high - low
-    grasp_width = max(opening, needed) + width_margin
-    if grasp_width > max_opening:
-        if needed + width_margin > max_opening:
-            return None
-        grasp_width = max_opening
+    from grasp_daemon_plugins.rectangle.detector import fit_between_fingers
+
+    fitted = fit_between_fingers(xyz[mask], position, DOWN, closing, opening, finger_band_m, width_margin, max_opening)
+    if fitted is None:
+        return None
+    position, grasp_width, _ = fitted
     return position, closing, grasp_width
 
 
