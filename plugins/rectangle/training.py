@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from grasp_daemon import cornell
+from grasp_daemon.benchmark import wilson_interval
 from grasp_daemon.dataset import GRASPS_FOLDER
 from grasp_daemon.geometry import backproject, transform_points
 from grasp_daemon.types import Intrinsics
@@ -429,16 +430,6 @@ def miss_breakdown(rectangles: list[np.ndarray | None], cases: list[SearchCase])
                       "opening_px": round(p.opening, 1), "plate_px": round(p.plate, 1)}
         misses.append(entry)
     return {"counts": counts, "misses": misses}
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a proportion."""
-    if trials == 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def _object_folds(data: ImageFeatures, images: np.ndarray, folds: int, seed: int) -> np.ndarray:
