@@ -64,8 +64,8 @@ def label_hands(object_spec: str, scenarios: list[str], scenes: int, seed: int, 
         with TabletopScene(spec) as scene:
             background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
             rendering = scene.render()
-            frame = decode_frame(frame_payload(rendering, 1, 1, "16UC1", False, scene.scene_description()))
             description = scene.scene_description()
+            frame = decode_frame(frame_payload(rendering, 1, 1, "16UC1", False, description))
         model = background_spec.factory(background_spec.params())
         model.apply(background)
         foreground = model.apply(frame)
