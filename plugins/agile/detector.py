@@ -19,7 +19,7 @@ from .antipodal import antipodal_counts, is_antipodal
 from .classifier import load_classifier
 from .darboux import local_frames
 from .features import hand_features
-from .hands import Hand, hands_at_sample
+from .hands import Hand, HandLayout, hands_at_sample
 from .handles import handle_members, one_per_handle
 from .params import AgileParams
 from .preprocess import prepare
@@ -59,11 +59,13 @@ class AgileDetector(Detector):
             samples, frames, is_top = top_frames(samples, frames, cloud.sample_segments, segment_points,
                                                  params.top_normal_deg)
         hands: list[Hand] = []
-        neighbourhoods = tree.query_ball_point(samples, params.search_radius)
+        layout = HandLayout.of(params, inputs.gripper.max_opening)
+        # Unsorted lists sorted in numpy: the same neighbours in the same order, faster.
+        neighbourhoods = tree.query_ball_point(samples, params.search_radius, return_sorted=False)
         for index, sample in enumerate(samples):
             if not frames.valid[index]:
                 continue
-            near = np.asarray(neighbourhoods[index], dtype=np.int64)
+            near = np.sort(np.asarray(neighbourhoods[index], dtype=np.int64))
             hands += hands_at_sample(
                 sample,
                 (frames.normals[index], frames.axes[index], frames.binormals[index]),
@@ -72,7 +74,7 @@ class AgileDetector(Detector):
                 cloud.owners[near],
                 inputs.segmentation.table,
                 camera,
-                inputs.gripper.max_opening,
+                layout,
                 params,
                 int(cloud.sample_segments[index]),
                 bool(is_top[index]),

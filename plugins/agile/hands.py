@@ -11,6 +11,7 @@ is checked too, where the camera could not see it (under and behind the objects)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,45 +37,98 @@ class Hand:
     segment_id: int  # the segment the sample was on
 
 
+def hand_rotation(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """The hand's axes (closing, finger pad width, approach) as columns, in the base frame.
+    The cross product is written out: np.cross costs ~0.1 ms on two 3-vectors (same result)."""
+    a, c = approach, closing
+    pad = np.array([a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]])
+    return np.column_stack([closing, pad, approach])
+
+
 def rotations(
     normal: np.ndarray, axis: np.ndarray, binormal: np.ndarray, count: int, through_normal: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Approaches and closing axes of the hand turned about ``axis`` over [-90°, 90°);
     ``through_normal``: one of them straight along the normal (a top frame's straight-down grasp)."""
+    cos, sin = _rotation_angles(count, through_normal)
+    approaches = -(cos * normal + sin * binormal)
+    closings = -sin * normal + cos * binormal
+    return approaches, closings
+
+
+@lru_cache(maxsize=16)
+def _rotation_angles(count: int, through_normal: bool) -> tuple[np.ndarray, np.ndarray]:
     angles = np.linspace(-np.pi / 2, np.pi / 2, count, endpoint=False)
     if through_normal:
         angles = angles - angles[count // 2]
     elif count > 1:
         angles = angles + np.pi / (2 * count)
     cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    approaches = -(cos * normal + sin * binormal)
-    closings = -sin * normal + cos * binormal
-    return approaches, closings
+    cos.flags.writeable = sin.flags.writeable = False  # shared by every call
+    return cos, sin
 
 
 COLUMN_BIN = 0.002  # m: points are binned along the closing axis; a column takes every bin it touches
 
 
-class ColumnMinima:
-    """Smallest z (depth along the approach) of the points in each bin along x, per rotation;
-    the smallest over a column [low, high] is then a min over a few bins (conservative by up
-    to one bin), instead of a mask over every point for every slot."""
+@dataclass(frozen=True)
+class HandLayout:
+    """What the search at every sample of a frame shares: the finger slots across the closing
+    direction, the bites, and the bins along the closing axis each slot's fingers and palm cover.
 
-    def __init__(self, x: np.ndarray, z: np.ndarray, in_slab: np.ndarray, reach: float):
-        self.reach = reach
+    The scene's points are binned along x (the closing axis) per rotation, keeping each bin's
+    smallest z (depth along the approach); a finger's or the palm's column is then a min over
+    its bins (conservative by up to one bin), instead of a mask over every point for every slot."""
+
+    opening: float
+    slots: np.ndarray  # (S,) finger-centre offsets along the closing axis
+    depths: np.ndarray  # (D,) bites tried
+    reach: float  # bins cover [-reach, reach] along x
+    bins: int
+    left: np.ndarray  # (S, bins) True where a bin is outside the left finger's column at that slot
+    right: np.ndarray
+    palm: np.ndarray
+
+    @classmethod
+    def of(cls, params: AgileParams, max_opening: float) -> "HandLayout":
+        half = max_opening / 2
+        limit = half - 0.005
+        slots = np.linspace(-limit, limit, params.num_slots) if params.num_slots > 1 else np.zeros(1)
+        finger, slack = params.finger_width, params.clearance
+        reach = limit + params.palm_length / 2 + COLUMN_BIN
         bins = int(np.ceil(2 * reach / COLUMN_BIN)) + 1
-        index = np.floor((x + reach) / COLUMN_BIN).astype(np.int64)
-        keep = in_slab & (index >= 0) & (index < bins)
-        rows = np.broadcast_to(np.arange(x.shape[0])[:, None], x.shape)
-        self.minima = np.full((x.shape[0], bins), np.inf)
-        np.minimum.at(self.minima, (rows[keep], index[keep]), z[keep])
 
-    def column(self, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-        """(T, S) for column bounds ``low``, ``high`` of shape (S,)."""
-        last = self.minima.shape[1] - 1
-        first_bins = np.clip(np.floor((low + self.reach) / COLUMN_BIN).astype(np.int64), 0, last)
-        last_bins = np.clip(np.floor((high + self.reach) / COLUMN_BIN).astype(np.int64), 0, last)
-        return np.column_stack([self.minima[:, a : b + 1].min(axis=1) for a, b in zip(first_bins, last_bins)])
+        def outside(low: np.ndarray, high: np.ndarray) -> np.ndarray:
+            first = np.clip(np.floor((low + reach) / COLUMN_BIN).astype(np.int64), 0, bins - 1)
+            last = np.clip(np.floor((high + reach) / COLUMN_BIN).astype(np.int64), 0, bins - 1)
+            every = np.arange(bins)
+            return (every < first[:, None]) | (every > last[:, None])
+
+        return cls(
+            opening=max_opening,
+            slots=slots,
+            depths=np.arange(params.init_bite, params.max_bite + 1e-9, params.bite_step),
+            reach=reach,
+            bins=bins,
+            left=outside(slots - half - finger - slack, slots - half + slack),
+            right=outside(slots + half - slack, slots + half + finger + slack),
+            palm=outside(slots - params.palm_length / 2, slots + params.palm_length / 2),
+        )
+
+    def column_minima(self, x: np.ndarray, z: np.ndarray, in_slab: np.ndarray) -> np.ndarray:
+        """(T, bins): the smallest z of the points in ``in_slab`` (K,) in each bin, per rotation."""
+        index = np.floor((x + self.reach) / COLUMN_BIN).astype(np.int64)
+        keep = in_slab[None] & (index >= 0) & (index < self.bins)
+        # One flat index per (rotation, bin): np.minimum.at is much faster on 1-D indices.
+        cells = (index + (np.arange(x.shape[0]) * self.bins)[:, None])[keep]
+        minima = np.full(x.shape[0] * self.bins, np.inf)
+        np.minimum.at(minima, cells, z[keep])
+        return minima.reshape(x.shape[0], self.bins)
+
+
+def _column(minima: np.ndarray, outside: np.ndarray) -> np.ndarray:
+    """(T, S): the smallest z over each slot's column of bins."""
+    return np.where(outside[None], np.inf, minima[:, None, :]).min(axis=2)
 
 
 def hands_at_sample(
@@ -85,7 +139,7 @@ def hands_at_sample(
     owners: np.ndarray,
     table: TablePlane | None,
     camera_position: np.ndarray,
-    max_opening: float,
+    layout: HandLayout,
     params: AgileParams,
     segment_id: int,
     through_normal: bool = False,
@@ -100,55 +154,53 @@ def hands_at_sample(
     if len(approaches) == 0:
         return []
     relative = points - sample
-    x = closings @ relative.T  # (T, K)
-    y = np.broadcast_to(relative @ axis, x.shape)
-    z = approaches @ relative.T
-
-    opening = max_opening
-    finger = params.finger_width
-    half = opening / 2
-    limit = half - 0.005
-    slots = np.linspace(-limit, limit, params.num_slots) if params.num_slots > 1 else np.zeros(1)
-    slots = np.broadcast_to(slots, (len(approaches), len(slots)))
+    # Only points in the palm's slab across the curvature axis can meet the hand (the
+    # fingers' slab is inside it): the rest are dropped before the per-rotation work.
+    across = relative @ axis
     slack = params.clearance
-    finger_slab = np.abs(y) <= params.hand_height / 2 + slack
-    palm_slab = np.abs(y) <= params.palm_height / 2 + slack
-    reach = limit + params.palm_length / 2 + COLUMN_BIN
-    fingers = ColumnMinima(x, z, finger_slab, reach)
-    left = fingers.column(slots[0] - half - finger - slack, slots[0] - half + slack)
-    right = fingers.column(slots[0] + half - slack, slots[0] + half + finger + slack)
-    palm = ColumnMinima(x, z, palm_slab, reach).column(slots[0] - params.palm_length / 2, slots[0] + params.palm_length / 2)
+    in_reach = np.abs(across) <= params.palm_height / 2 + slack
+    relative, normals, owners, across = relative[in_reach], normals[in_reach], owners[in_reach], across[in_reach]
+    x = closings @ relative.T  # (T, K)
+    z = approaches @ relative.T
+    finger_slab = np.abs(across) <= params.hand_height / 2 + slack  # (K,)
+
+    half = layout.opening / 2
+    slots, depths = layout.slots, layout.depths
+    fingers = layout.column_minima(x, z, finger_slab)
+    palm = _column(layout.column_minima(x, z, np.ones(len(across), dtype=bool)), layout.palm)
+    left, right = _column(fingers, layout.left), _column(fingers, layout.right)
     deepest = np.minimum(np.minimum(left, right), palm + params.hand_depth) - slack  # (T, S)
 
-    depths = np.arange(params.init_bite, params.max_bite + 1e-9, params.bite_step)  # (D,)
     feasible = depths[None, None, :] <= deepest[..., None]  # (T, S, D)
     if table is not None:
-        feasible &= _clear_of_table(sample, approaches, closings, axis, slots, depths, table, opening, params)
+        feasible &= _clear_of_table(sample, approaches, closings, axis, slots, depths, table, layout.opening, params)
     any_depth = feasible.any(axis=2)  # (T, S)
     # The deepest free bite of each placement (feasible depths need not be contiguous).
     bite = depths[feasible.shape[2] - 1 - np.argmax(feasible[..., ::-1], axis=2)]  # (T, S)
+    free = np.nonzero(any_depth.any(axis=1))[0]  # the rotations with a free placement
+    if len(free) == 0:
+        return []
+    x_free, z_free, bite_free = x[free][:, None, :], z[free][:, None, :], bite[free][..., None]
+    regions = (
+        finger_slab[None, None]
+        & (np.abs(x_free - slots[None, :, None]) < half)
+        & (z_free <= bite_free)
+        & (z_free >= bite_free - params.hand_depth)
+    )  # (F, S, K)
+    held = regions.sum(axis=2)
+    # A hand closing on two objects lifts either (or both): the region holds this one only.
+    foreign = (regions & ((owners >= 0) & (owners != segment_id))[None, None]).sum(axis=2)
+    valid = any_depth[free] & (held >= params.min_closing_points) & (foreign <= params.max_foreign_fraction * held)
     hands = []
-    for t in np.nonzero(any_depth.any(axis=1))[0]:
-        regions = (
-            finger_slab[t][None]
-            & (np.abs(x[t][None] - slots[t][:, None]) < half)
-            & (z[t][None] <= bite[t][:, None])
-            & (z[t][None] >= bite[t][:, None] - params.hand_depth)
-        )  # (S, K)
-        held = regions.sum(axis=1)
-        # A hand closing on two objects lifts either (or both): the region holds this one only.
-        foreign = (regions & ((owners >= 0) & (owners != segment_id))[None]).sum(axis=1)
-        valid = np.nonzero(any_depth[t] & (held >= params.min_closing_points)
-                           & (foreign <= params.max_foreign_fraction * held))[0]
-        if len(valid) == 0:
-            continue
-        s = valid[len(valid) // 2]  # the middle placement, as AGILE
-        hands.append(_hand(sample, approaches[t], closings[t], axis, x[t], z[t], finger_slab[t], palm_slab[t],
-                           slots[t, s], bite[t, s], regions[s], relative, normals, opening, params, segment_id))
+    for row in np.nonzero(valid.any(axis=1))[0]:
+        placements = np.nonzero(valid[row])[0]
+        s, t = placements[len(placements) // 2], free[row]  # the middle placement, as AGILE
+        hands.append(_hand(sample, approaches[t], closings[t], axis, x[t], z[t], finger_slab,
+                           slots[s], bite[t, s], regions[row, s], relative, normals, layout.opening, params, segment_id))
     return hands
 
 
-def _hand(sample, approach, closing, axis, x, z, finger_slab, palm_slab, slot, d, region, relative, normals,
+def _hand(sample, approach, closing, axis, x, z, finger_slab, slot, d, region, relative, normals,
           opening, params, segment_id) -> Hand:
     xs = x[region]
     low, high = float(xs.min()), float(xs.max())
@@ -166,7 +218,7 @@ def _hand(sample, approach, closing, axis, x, z, finger_slab, palm_slab, slot, d
     )
     if hit.any():
         centre, width = slot, opening
-    rotation = np.column_stack([closing, np.cross(approach, closing), approach])  # hand axes in the base frame
+    rotation = hand_rotation(approach, closing)
     position = sample + rotation @ np.array([centre, 0.0, d])
     local_points = relative[region] @ rotation
     local_points[:, 0] -= centre

@@ -36,10 +36,9 @@ def voxelize(points: np.ndarray, normals: np.ndarray, voxel_size: float) -> tupl
     span = cells.max(axis=0) + 1
     keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]  # one integer per voxel: 1-D unique is fast
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3))
-    normal_sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
-    np.add.at(normal_sums, inverse, normals)
+    # bincount adds in the points' order, as np.add.at does (the same sums), at a fraction of its cost.
+    sums = np.column_stack([np.bincount(inverse, points[:, i], len(counts)) for i in range(3)])
+    normal_sums = np.column_stack([np.bincount(inverse, normals[:, i], len(counts)) for i in range(3)])
     lengths = np.linalg.norm(normal_sums, axis=1, keepdims=True)
     return sums / counts[:, None], normal_sums / np.maximum(lengths, 1e-12)
 

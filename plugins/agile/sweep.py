@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .hands import PALM_THICKNESS, Hand
+from .hands import PALM_THICKNESS, Hand, hand_rotation
 from .params import AgileParams
 
 
 def sweep_is_free(hand: Hand, points: np.ndarray, params: AgileParams) -> bool:
     """No point of ``points`` lies in the box the palm and the fingers sweep on the way in."""
-    rotation = np.column_stack([hand.closing, np.cross(hand.approach, hand.closing), hand.approach])
+    rotation = hand_rotation(hand.approach, hand.closing)
     local = (points - hand.position) @ rotation  # hand frame: z along the approach, 0 at the fingertips
     slack = params.clearance
     # Behind the finger base: the palm's footprint, from the pose back to the pre-grasp point.
