@@ -295,3 +295,26 @@ def test_a_textureless_object_is_grasped_in_its_middle():
 
     # the 45 x 40 px object spans x 50..94, y 40..79: its middle is (72, 59.5)
     np.testing.assert_allclose(found[0].centre, (72.0, 59.5), atol=3.0)
+
+
+def test_surface_fit_eigen_solution_matches_lapack_and_a_tilted_plane():
+    """The closed-form 3×3 eigen solution of the cloud features gives LAPACK's eigenvalues and
+    normal z (random covariances, a repeated eigenvalue, a flat patch), and on a tilted plane the
+    normal's z is the plane's and the curvature 0."""
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(400, 3, 3))
+    cov = axes @ np.transpose(axes, (0, 2, 1)) * 1e-5
+    cov[0] = np.diag([2e-5, 1e-6, 1e-6])  # the smallest eigenvalue repeated: LAPACK's fallback
+    cov[1] = np.diag([3e-5, 2e-5, 0.0])  # a flat patch: normal straight up
+    values, up = F.smallest_eigenvector_z(cov)
+    exact_values, vectors = np.linalg.eigh(cov)
+    assert np.allclose(values, exact_values, rtol=1e-9, atol=1e-15)
+    assert np.allclose(up, np.abs(vectors[:, 2, 0]), atol=1e-6)
+    assert up[1] == pytest.approx(1.0)
+
+    v, u = np.mgrid[0:20, 0:20].astype(np.float64)
+    tilt = math.radians(30)
+    xyz = np.dstack([u * 0.003, v * 0.003 * math.cos(tilt), v * 0.003 * math.sin(tilt) + 0.7])
+    normal_z, curvature = F.surface_fit(xyz, np.ones((20, 20), dtype=bool))
+    assert normal_z[10, 10] == pytest.approx(math.cos(tilt), abs=1e-3)
+    assert curvature[10, 10] == pytest.approx(0.0, abs=1e-3)
