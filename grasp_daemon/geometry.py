@@ -22,6 +22,18 @@ def backproject(depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | No
     return np.column_stack([x, y, z]), np.column_stack([u, v]).astype(np.int32)
 
 
+def points_image(depth: np.ndarray, intrinsics: Intrinsics, camera_to_base: np.ndarray) -> np.ndarray:
+    """(H, W, 3) base-frame point of every pixel with depth, 0 where there is none: the image
+    form of ``backproject`` and ``transform_points`` (the same values), computed densely, which
+    is several times faster than gathering the valid pixels and scattering them back."""
+    z = depth.astype(np.float64)
+    x = (np.arange(depth.shape[1])[None, :] - intrinsics.cx) * z / intrinsics.fx
+    y = (np.arange(depth.shape[0])[:, None] - intrinsics.cy) * z / intrinsics.fy
+    points = transform_points(camera_to_base, np.stack([x, y, z], axis=-1))
+    points[~(depth > 0)] = 0.0
+    return points
+
+
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ transform[:3, :3].T + transform[:3, 3]
 

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import free_port
 from grasp_daemon.config import ZenohSettings
-from grasp_daemon.geometry import backproject, project, transform_points
+from grasp_daemon.geometry import backproject, points_image, project, transform_points
 from grasp_daemon.protocol import FRAME_ENCODING, decode_frame
 from grasp_daemon.sim.camera import run_sim_camera
 from grasp_daemon.sim.scene import (
@@ -126,6 +126,20 @@ def test_backprojected_depth_lands_on_the_table_and_inside_the_objects(scene):
         points = base_points(rendering.depth, rendering, mask)
         assert np.all(points >= np.subtract(obj.aabb_min, AABB_TOLERANCE)), obj.name
         assert np.all(points <= np.add(obj.aabb_max, AABB_TOLERANCE)), obj.name
+
+
+def test_the_points_image_is_the_backprojected_cloud_in_image_layout(scene):
+    """points_image gives each pixel the base-frame point backproject + transform_points give it,
+    and 0 where the depth is missing (0 or NaN)."""
+    rendering = scene.render()
+    depth = rendering.depth.copy()
+    depth[:10] = 0.0
+    depth[10:20, :50] = np.nan
+    image = points_image(depth, rendering.intrinsics, rendering.camera_to_base)
+    points, pixels = backproject(depth, rendering.intrinsics)
+    assert np.array_equal(image[pixels[:, 1], pixels[:, 0]], transform_points(rendering.camera_to_base, points))
+    assert not image[:20, :50].any() and not image[:10].any()
+    assert len(points) == depth.size - 10 * depth.shape[1] - 10 * 50
 
 
 def test_intrinsics_match_pybullet_to_a_fraction_of_a_pixel():
