@@ -86,3 +86,15 @@ def test_a_per_image_cache_made_with_other_settings_is_emptied_and_one_with_the_
     open_image_cache(cache, "grades.json", {"executions": 1})
     assert not (cache / "pcd0000.npz").exists()
     assert json.loads((cache / "grades.json").read_text()) == {"executions": 1}
+
+
+def test_train_rectangle_by_default_fits_the_shipped_models_feature_groups():
+    """The README's `train rectangle` command (no --groups) must reproduce the shipped model's recipe."""
+    from grasp_daemon.cli import main
+    from grasp_daemon_plugins.rectangle.detector import DEFAULT_MODEL
+
+    train = main.commands["train"].commands["rectangle"]
+    default = next(option.default for option in train.params if option.name == "groups")
+    shipped = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+
+    assert default.split(",") == shipped["groups"] == shipped["train"]["groups"] == ["image", "cloud"]
