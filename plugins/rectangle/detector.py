@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from grasp_daemon.geometry import DOWN, backproject, transform_points, unit
+from grasp_daemon.geometry import DOWN, points_image, transform_points, unit
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
@@ -261,12 +261,9 @@ class RectangleDetector(Detector):
         xyz = table_height = None
         if self.model.groups.cloud or self.model.groups.fpfh:
             shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - u_lo, "cy": intrinsics.cy - v_lo})
-            camera_points, pixels = backproject(depth_w, shifted)
-            xyz = np.zeros(depth_w.shape + (3,))
-            xyz[pixels[:, 1], pixels[:, 0]] = transform_points(frame.camera_to_base, camera_points)
+            xyz = points_image(depth_w, shifted, frame.camera_to_base)
             if table is not None:
-                table_height = np.zeros(depth_w.shape)
-                table_height[valid] = table.height_of(xyz[valid])
+                table_height = np.where(valid, table.height_of(xyz), 0.0)
         color = frame.color[window.rows, window.cols]
         scene_points = inputs.segmentation.scene.points
         walls = {segment.segment_id: (hidden_walls(segment.points, table, self.params.hidden_spacing_m)

@@ -180,12 +180,11 @@ def box_sums(integral: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
 FILTER_REACH = 2  # the largest filter (5×5) reads this many pixels beyond a pixel
 
 
-def _strip_codes(rotated_color: np.ndarray, rotated_cloud: np.ndarray | None, groups: F.FeatureGroups,
-                 active: tuple[int, int, int, int]) -> np.ndarray:
+def _strip_codes(rotated_color: np.ndarray | None, rotated_cloud: np.ndarray | None, groups: F.FeatureGroups,
+                 active: tuple[int, int, int, int], size: int) -> np.ndarray:
     """(size, size, C) codes of a view, computed only in ``active`` (x, y, w, h; 0 elsewhere).
     The filters read the view's pixels up to FILTER_REACH beyond it, so the values there are
     those of filtering the whole view."""
-    size = rotated_color.shape[0]
     codes = np.zeros((size, size, groups.strip_channels), dtype=np.uint8)
     x, y, w, h = active
     if not (w and h and groups.strip_channels):
@@ -230,7 +229,7 @@ def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGrou
     def shrink(image, interpolation):
         return cv2.resize(image, (crop_w, crop_h), interpolation=interpolation)
 
-    color = shrink(obj.color[window], cv2.INTER_AREA)
+    color = shrink(obj.color[window], cv2.INTER_AREA) if groups.image else None  # only the image channels need it
     mask = shrink(obj.mask[window].astype(np.uint8), cv2.INTER_NEAREST)
     cloud = fpfh = None
     if groups.cloud or groups.fpfh:
@@ -256,14 +255,14 @@ def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGrou
             return cv2.warpAffine(image, to_crop, (side, side), flags=interpolation | cv2.WARP_INVERSE_MAP,
                                   borderMode=border)
 
-        rotated_color = rotate(color, cv2.INTER_LINEAR)
+        rotated_color = rotate(color, cv2.INTER_LINEAR) if color is not None else None
         rotated_cloud = rotate(cloud, cv2.INTER_NEAREST).reshape(side, side, -1) if cloud is not None else None
         corner_mask = rotate(dilated, cv2.INTER_NEAREST, cv2.BORDER_CONSTANT)
         # The search's rectangles have their corners in the dilated mask, so they lie in its
         # bounding box: only there are the channels needed.  Training's rectangles may lie
         # anywhere in the crop (extra_region).
         active = cv2.boundingRect(corner_mask) if extra_region is None else (0, 0, side, side)
-        codes = _strip_codes(rotated_color, rotated_cloud, groups, active)
+        codes = _strip_codes(rotated_color, rotated_cloud, groups, active, side)
         fpfh_integral = None
         if fpfh is not None:
             rotated_fpfh = rotate(np.ascontiguousarray(np.moveaxis(fpfh, 0, -1)), cv2.INTER_NEAREST, cv2.BORDER_CONSTANT)

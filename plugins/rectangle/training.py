@@ -17,7 +17,7 @@ import numpy as np
 from grasp_daemon import cornell
 from grasp_daemon.benchmark import wilson_interval
 from grasp_daemon.dataset import GRASPS_FOLDER
-from grasp_daemon.geometry import backproject, transform_points
+from grasp_daemon.geometry import points_image
 from grasp_daemon.types import Intrinsics
 from grasp_daemon_plugins.rectangle import features as F
 from grasp_daemon_plugins.rectangle import metric as M
@@ -91,9 +91,7 @@ def object_image(image: cornell.CornellImage, camera: dict | None, table_height:
     if image.depth is not None and camera is not None:
         intrinsics = Intrinsics(**camera["intrinsics"])
         valid = image.depth > 0
-        points, pixels = backproject(image.depth, intrinsics, valid)
-        xyz = np.zeros((height_px, width_px, 3))
-        xyz[pixels[:, 1], pixels[:, 0]] = transform_points(np.asarray(camera["camera_to_base"]), points)
+        xyz = points_image(image.depth, intrinsics, np.asarray(camera["camera_to_base"]))
         focal = intrinsics.fx
         depth = image.depth
     elif image.cloud is not None:
