@@ -192,12 +192,11 @@ def _strip_codes(rotated_color: np.ndarray | None, rotated_cloud: np.ndarray | N
     xa, ya = max(0, x - FILTER_REACH), max(0, y - FILTER_REACH)
     xb, yb = min(size, x + w + FILTER_REACH), min(size, y + h + FILTER_REACH)
     inner = (slice(y - ya, y - ya + h), slice(x - xa, x - xa + w))
-    parts = []
+    region = codes[y:y + h, x:x + w]
     if groups.image:
-        parts.append(F.image_codes(np.ascontiguousarray(rotated_color[ya:yb, xa:xb]))[inner])
+        region[..., :F.IMAGE_CHANNELS] = F.image_codes(np.ascontiguousarray(rotated_color[ya:yb, xa:xb]))[inner]
     if groups.cloud:
-        parts.append(rotated_cloud[y:y + h, x:x + w])
-    codes[y:y + h, x:x + w] = np.dstack(parts)
+        region[..., groups.strip_channels - F.CLOUD_CHANNELS:] = rotated_cloud[y:y + h, x:x + w]
     return codes
 
 
