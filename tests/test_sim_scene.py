@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -23,6 +24,7 @@ from grasp_daemon.sim.scene import (
     parse_object_spec,
     pick_objects,
 )
+from grasp_daemon.sim.standing import standing_urdf
 from grasp_daemon.transport import open_session
 from grasp_daemon.types import ExecutionResult, GraspMessage, GraspPose
 
@@ -290,6 +292,16 @@ def test_described_pose_reloads_the_object_where_it_is(tmp_path):
             assert np.allclose(low, obj.aabb_min, atol=1e-4) and np.allclose(high, obj.aabb_max, atol=1e-4), obj.name
     finally:
         pybullet.disconnect(physicsClientId=client)
+
+
+def test_a_standing_shape_recorded_by_another_checkout_loads_from_this_one():
+    """A dataset's scene description names a standing shape by the absolute path it had where
+    the data was made; replayed from another checkout (or install), the shipped shape loads."""
+    elsewhere = "/nowhere/old-checkout/grasp_daemon/sim/standing_urdfs/" + Path(standing_urdf(6)).name
+    spec = SceneSpec(seed=1, objects=(elsewhere,), camera=SMALL_CAMERA)
+    with TabletopScene(spec) as scene:
+        (obj,) = scene.scene_description().objects
+    assert obj.urdf == elsewhere and obj.aabb_max[2] - obj.aabb_min[2] > 0.09  # stood up, 10-20 cm tall
 
 
 # -- scenarios, standing shapes, consequences, graspable ----------------------------------------

@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from grasp_daemon.sim.classes import is_class_object, object_class, parse_class_part
 from grasp_daemon.sim.client import GRAVITY, PybulletClient
 from grasp_daemon.sim.meshes import collision_vertices, has_finite_mesh, inertia_diagonal, narrowest_width
-from grasp_daemon.sim.standing import STANDING_COUNT, is_standing, standing_kind, standing_urdf
+from grasp_daemon.sim.standing import STANDING_COUNT, STANDING_DIR, is_standing, standing_kind, standing_urdf
 from grasp_daemon.types import Intrinsics, SceneDescription, SceneObject
 
 log = logging.getLogger(__name__)
@@ -441,7 +441,7 @@ class TabletopScene(PybulletClient):
         """Load one object at a random free spot just above the table (or, with ``stack_when_full``,
         above the others), or None if there is none."""
         orientation = _random_quaternion(rng) if entry.drop == "random" else _yaw_quaternion(rng.uniform(-math.pi, math.pi))
-        body_id = self._call(pybullet.loadURDF, entry.urdf, [0.0, 0.0, 0.0], orientation, globalScaling=entry.scale)
+        body_id = self._call(pybullet.loadURDF, urdf_path(entry.urdf), [0.0, 0.0, 0.0], orientation, globalScaling=entry.scale)
         inertia = inertia_diagonal(urdf_path(entry.urdf), entry.scale, entry.mass or self._call(pybullet.getDynamicsInfo, body_id, -1)[0]) if entry.mesh_inertia else None
         apply_dynamics(self._client, body_id, entry.mass, entry.lateral_friction, inertia)
         body = _Body(name, entry, body_id, entry.mass, entry.lateral_friction, inertia)
@@ -593,7 +593,13 @@ class TabletopScene(PybulletClient):
 
 def urdf_path(urdf: str) -> str:
     path = Path(urdf)
-    return str(path if path.is_absolute() else PYBULLET_DATA / path)
+    if not path.is_absolute():
+        return str(PYBULLET_DATA / path)
+    if is_standing(urdf) and not path.is_file():
+        # A scene recorded by another checkout or install (a dataset's scene description
+        # names the standing shape's file where it was): the shape ships with this one.
+        return str(STANDING_DIR / path.name)
+    return str(path)
 
 
 def load_table(client: int) -> int:
