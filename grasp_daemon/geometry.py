@@ -16,20 +16,24 @@ def backproject(depth: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | No
     if mask is not None:
         valid &= mask
     v, u = np.nonzero(valid)
-    z = depth[v, u].astype(np.float64)
+    return camera_points(u, v, depth[v, u], intrinsics), np.column_stack([u, v]).astype(np.int32)
+
+
+def camera_points(u: np.ndarray, v: np.ndarray, z: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """(..., 3) camera-frame points of pixels (u, v) at depths z (the pinhole model; u, v and z broadcast)."""
+    z = np.asarray(z, dtype=np.float64)
     x = (u - intrinsics.cx) * z / intrinsics.fx
     y = (v - intrinsics.cy) * z / intrinsics.fy
-    return np.column_stack([x, y, z]), np.column_stack([u, v]).astype(np.int32)
+    x, y, z = np.broadcast_arrays(x, y, z)
+    return np.stack([x, y, z], axis=-1)
 
 
 def points_image(depth: np.ndarray, intrinsics: Intrinsics, camera_to_base: np.ndarray) -> np.ndarray:
     """(H, W, 3) base-frame point of every pixel with depth, 0 where there is none: the image
     form of ``backproject`` and ``transform_points`` (the same values), computed densely, which
     is several times faster than gathering the valid pixels and scattering them back."""
-    z = depth.astype(np.float64)
-    x = (np.arange(depth.shape[1])[None, :] - intrinsics.cx) * z / intrinsics.fx
-    y = (np.arange(depth.shape[0])[:, None] - intrinsics.cy) * z / intrinsics.fy
-    points = transform_points(camera_to_base, np.stack([x, y, z], axis=-1))
+    columns, rows = np.arange(depth.shape[1])[None, :], np.arange(depth.shape[0])[:, None]
+    points = transform_points(camera_to_base, camera_points(columns, rows, depth, intrinsics))
     points[~(depth > 0)] = 0.0
     return points
 

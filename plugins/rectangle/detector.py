@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from grasp_daemon.geometry import DOWN, points_image, transform_points, unit
+from grasp_daemon.geometry import DOWN, camera_points, points_image, transform_points, unit
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
@@ -133,10 +133,8 @@ class _Heights:
     def at(self, u: np.ndarray, v: np.ndarray, floor_z: float | None) -> np.ndarray:
         """Heights (m) of full-image pixels (u, v): above the table plane, or above ``floor_z``
         (base-frame z) without a table; 0 where the depth is missing."""
-        z = self.depth[v, u].astype(np.float64)
-        k = self.intrinsics
-        camera = np.column_stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z])
-        base = transform_points(self.camera_to_base, camera)
+        z = self.depth[v, u]
+        base = transform_points(self.camera_to_base, camera_points(u, v, z, self.intrinsics))
         height = self.table.height_of(base) if self.table is not None else base[:, 2] - floor_z
         return np.where(z > 0, height, 0.0)
 
