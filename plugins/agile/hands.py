@@ -115,10 +115,12 @@ class HandLayout:
             palm=outside(slots - params.palm_length / 2, slots + params.palm_length / 2),
         )
 
-    def column_minima(self, x: np.ndarray, z: np.ndarray, in_slab: np.ndarray) -> np.ndarray:
-        """(T, bins): the smallest z of the points in ``in_slab`` (K,) in each bin, per rotation."""
+    def column_minima(self, x: np.ndarray, z: np.ndarray, in_slab: np.ndarray | None = None) -> np.ndarray:
+        """(T, bins): the smallest z of the points (those in ``in_slab`` (K,), default all) in each bin, per rotation."""
         index = np.floor((x + self.reach) / COLUMN_BIN).astype(np.int64)
-        keep = in_slab[None] & (index >= 0) & (index < self.bins)
+        keep = (index >= 0) & (index < self.bins)
+        if in_slab is not None:
+            keep &= in_slab[None]
         # One flat index per (rotation, bin): np.minimum.at is much faster on 1-D indices.
         cells = (index + (np.arange(x.shape[0]) * self.bins)[:, None])[keep]
         minima = np.full(x.shape[0] * self.bins, np.inf)
@@ -167,7 +169,7 @@ def hands_at_sample(
     half = layout.opening / 2
     slots, depths = layout.slots, layout.depths
     fingers = layout.column_minima(x, z, finger_slab)
-    palm = _column(layout.column_minima(x, z, np.ones(len(across), dtype=bool)), layout.palm)
+    palm = _column(layout.column_minima(x, z), layout.palm)  # every point left is in the palm's slab
     left, right = _column(fingers, layout.left), _column(fingers, layout.right)
     deepest = np.minimum(np.minimum(left, right), palm + params.hand_depth) - slack  # (T, S)
 
