@@ -98,18 +98,18 @@ def two_boxes():
     return boxes, segmentation, AgileDetector(PARAMS).detect(inputs)
 
 
-def hand_boxes(pose, tolerance):
-    """Centres, axes and half-sizes of both fingers and the palm of a pose (shrunk by ``tolerance``)."""
-    closing, approach = np.asarray(pose.closing_axis), np.asarray(pose.approach)
+def hand_boxes(position, approach, closing, width, tolerance):
+    """Centres, axes and half-sizes of both fingers and the palm of a hand (shrunk by ``tolerance``)."""
+    closing, approach = np.asarray(closing), np.asarray(approach)
     rotation = np.column_stack([closing, np.cross(approach, closing), approach])
-    half_opening = pose.width / 2
+    half_opening = width / 2
     finger_x = half_opening + PARAMS.finger_width / 2
     local = [
         ([-finger_x, 0, -PARAMS.hand_depth / 2], [PARAMS.finger_width / 2, PARAMS.hand_height / 2, PARAMS.hand_depth / 2]),
         ([finger_x, 0, -PARAMS.hand_depth / 2], [PARAMS.finger_width / 2, PARAMS.hand_height / 2, PARAMS.hand_depth / 2]),
         ([0, 0, -PARAMS.hand_depth - 0.03], [PARAMS.palm_length / 2, PARAMS.palm_height / 2, 0.03]),
     ]
-    return [(np.asarray(pose.position) + rotation @ np.asarray(c), rotation, np.asarray(h) - tolerance) for c, h in local]
+    return [(np.asarray(position) + rotation @ np.asarray(c), rotation, np.asarray(h) - tolerance) for c, h in local]
 
 
 def test_grasps_are_found_on_both_boxes_and_scored_best_first(two_boxes):
@@ -127,7 +127,7 @@ def test_no_returned_hand_intersects_the_cloud_the_boxes_or_the_table(two_boxes)
     cloud = np.concatenate([segmentation.scene.points, *[s.points for s in segmentation.segments]])
     assert poses
     for pose in poses:
-        for centre, rotation, half in hand_boxes(pose, tolerance=0.002):
+        for centre, rotation, half in hand_boxes(pose.position, pose.approach, pose.closing_axis, pose.width, 0.002):
             local = (cloud - centre) @ rotation
             assert not np.any(np.all(np.abs(local) <= half, axis=1)), f"hand part at {centre} holds scene points"
             # The true boxes and the table, where the camera saw nothing: sample the part's volume.
@@ -136,6 +136,20 @@ def test_no_returned_hand_intersects_the_cloud_the_boxes_or_the_table(two_boxes)
             assert volume[:, 2].min() > TABLE_HEIGHT
             for box in boxes:
                 assert not box.contains(volume).any()
+
+
+def test_every_hand_the_search_finds_has_fingers_and_palm_clear_of_the_cloud():
+    """The hand search itself (before the swept-volume check of the returned hands) keeps only
+    placements whose fingers and palm hold no scene point."""
+    frame, foreground, segmentation = segment_scene([SMALL_BOX, TALL_BOX])
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    hands = AgileDetector(PARAMS).hands(inputs)
+    cloud = np.concatenate([segmentation.scene.points, *[s.points for s in segmentation.segments]])
+    assert len(hands) > 20
+    for hand in hands:
+        for centre, rotation, half in hand_boxes(hand.position, hand.approach, hand.closing, hand.width, 0.002):
+            local = (cloud - centre) @ rotation
+            assert not np.any(np.all(np.abs(local) <= half, axis=1)), f"a hand part at {centre} holds scene points"
 
 
 def test_a_tall_standing_box_gets_side_grasps_closing_horizontally_across_it():
