@@ -188,13 +188,16 @@ def smallest_eigenvector_z(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     low = q + 2 * p * np.cos(phi + 2 * np.pi / 3)
     values = np.stack([low, 3 * q - high - low, high], axis=1)
     rows = cov - low[:, None, None] * np.eye(3)
-    crosses = np.stack([np.cross(rows[:, 0], rows[:, 1]), np.cross(rows[:, 0], rows[:, 2]),
-                        np.cross(rows[:, 1], rows[:, 2])], axis=1)  # (N, 3 pairs, 3)
-    lengths = np.linalg.norm(crosses, axis=2)
+    r0, r1, r2 = rows[:, 0], rows[:, 1], rows[:, 2]
+    # The three cross products of two rows, written out per component (np.cross's formula,
+    # without its stacking of (N, 3) arrays), and their lengths.
+    crosses = [(a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]) for a, b in ((r0, r1), (r0, r2), (r1, r2))]
+    lengths = np.stack([np.sqrt(x * x + y * y + z * z) for x, y, z in crosses], axis=1)
     best = np.argmax(lengths, axis=1)
     index = np.arange(len(cov))
     length = lengths[index, best]
-    up = np.abs(crosses[index, best, 2]) / np.where(length > 0, length, 1.0)
+    up = np.abs(np.stack([z for _, _, z in crosses], axis=1)[index, best]) / np.where(length > 0, length, 1.0)
     ill = (p <= 0) | (length <= 1e-6 * (high - low) ** 2)
     if ill.any():
         exact_values, vectors = np.linalg.eigh(cov[ill])

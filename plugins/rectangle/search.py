@@ -86,8 +86,8 @@ class View:
         return self._integral
 
     def weighted_integral(self, tables: np.ndarray) -> np.ndarray:
-        """(3, h + 1, w + 1): per strip, the integral image of Σ_j w_j · membership_j over the
-        active region (x, y, w, h): a box's coordinates in it are the view's minus (x, y).
+        """(h + 1, w + 1, 3): per strip (last axis), the integral image of Σ_j w_j · membership_j
+        over the active region (x, y, w, h): a box's coordinates in it are the view's minus (x, y).
 
         ``tables`` (3, 1, 256, C) float32 from :func:`strip_tables`: with a linear partition a
         pixel's weighted membership sum in one channel depends on its code only, so per strip
@@ -101,7 +101,7 @@ class View:
             codes = np.ascontiguousarray(self.codes[y:y + h, x:x + w] if c > 1 else self.codes[y:y + h, x:x + w, 0])
             for k in range(F.STRIPS):
                 weighted[..., k] = (cv2.LUT(codes, tables[k]).reshape(-1, c) @ ones).reshape(h, w)
-        return np.moveaxis(cv2.integral(weighted).reshape(h + 1, w + 1, F.STRIPS), -1, 0)
+        return cv2.integral(weighted).reshape(h + 1, w + 1, F.STRIPS)
 
 
 def strip_tables(strip_weights: np.ndarray) -> np.ndarray:
@@ -296,22 +296,22 @@ def candidates(crop: Crop, settings: SearchSettings, max_width_px: float | None)
         return Rectangles.concat([])
     strip = np.array([s for s, _ in sizes])[:, None]  # (sizes, 1) against (1, centres): size-major order
     height = np.array([h for _, h in sizes])[:, None]
-    parts = []
-    for index, view in enumerate(crop.views):
-        cy, cx = np.nonzero(view.centre_mask[::stride, ::stride])
-        cy, cx = cy[None] * stride, cx[None] * stride
-        x0, y0 = cx - (3 * strip) // 2, cy - height // 2
-        x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
-        ok = (x0 >= 0) & (y0 >= 0) & (x1 < view.size) & (y1 < view.size)
-        m = view.corner_mask
-        xs0, ys0 = np.maximum(x0, 0), np.maximum(y0, 0)  # in range wherever ok, so the look-ups are safe
-        xs1, ys1 = np.minimum(x1, view.size - 1), np.minimum(y1, view.size - 1)
-        ok &= m[ys0, xs0] & m[ys0, xs1] & m[ys1, xs0] & m[ys1, xs1]
-        n = int(ok.sum())
-        if n:
-            parts.append(Rectangles(np.full(n, index), x0[ok], y0[ok], np.broadcast_to(strip, ok.shape)[ok],
-                                    np.broadcast_to(height, ok.shape)[ok]))
-    return Rectangles.concat(parts)
+    # All views at once: their centres (view-major, row-major in a view), every size at each.
+    view_of, cy, cx = np.nonzero(np.stack([view.centre_mask[::stride, ::stride] for view in crop.views]))
+    cy, cx = cy[None] * stride, cx[None] * stride
+    x0, y0 = cx - (3 * strip) // 2, cy - height // 2
+    x1, y1 = x0 + 3 * strip - 1, y0 + height - 1
+    size = crop.views[0].size
+    ok = (x0 >= 0) & (y0 >= 0) & (x1 < size) & (y1 < size)
+    m = np.stack([view.corner_mask for view in crop.views])
+    xs0, ys0 = np.maximum(x0, 0), np.maximum(y0, 0)  # in range wherever ok, so the look-ups are safe
+    xs1, ys1 = np.minimum(x1, size - 1), np.minimum(y1, size - 1)
+    ok &= m[view_of, ys0, xs0] & m[view_of, ys0, xs1] & m[view_of, ys1, xs0] & m[view_of, ys1, xs1]
+    sizes_at, centres_at = np.nonzero(ok)  # size-major over all views' centres
+    order = np.argsort(view_of[centres_at], kind="stable")  # view-major, size-major within a view
+    sizes_at, centres_at = sizes_at[order], centres_at[order]
+    return Rectangles(view_of[centres_at], x0[sizes_at, centres_at], y0[sizes_at, centres_at], strip[sizes_at, 0],
+                      height[sizes_at, 0])
 
 
 def strip_histograms(crop: Crop, rects: Rectangles) -> tuple[np.ndarray, np.ndarray | None]:
@@ -384,12 +384,19 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
     for index, rows in _rows_by_view(rects):
         view = crop.views[index]
         integral = view.weighted_integral(tables)
+        flat, row_step = integral.ravel(), integral.shape[1] * F.STRIPS
         x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
         area = (s * h).astype(np.float64)
         total = np.zeros(len(x0))
         ax, ay = view.active[:2]  # candidates lie in the active region
+        # Flat indices into the (rows, columns, strips) integral: four corner look-ups a strip.
+        top = (y0 - ay) * row_step
+        bottom = top + h * row_step
+        left = (x0 - ax) * F.STRIPS
         for k in range(F.STRIPS):
-            total += box_sums(integral[k:k + 1], x0 - ax + k * s, y0 - ay, x0 - ax + (k + 1) * s, y0 - ay + h)[:, 0] / area
+            xa = left + k * (s * F.STRIPS) + k
+            xb = xa + s * F.STRIPS
+            total += (flat[bottom + xb] - flat[top + xb] - flat[bottom + xa] + flat[top + xa]) / area
         if fpfh_weights is not None and view.fpfh_integral is not None:
             sums = box_sums(view.fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
             total += sums[:, :F.FPFH_BINS] @ fpfh_weights / np.maximum(sums[:, F.FPFH_BINS], 1.0)
