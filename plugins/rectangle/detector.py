@@ -255,13 +255,12 @@ class RectangleDetector(Detector):
         heights = _Heights(depth, intrinsics, frame.camera_to_base, table)
         depth_w = depth[window.rows, window.cols]
         valid = depth_w > 0
-        # The base-frame points of the window: only the cloud and FPFH features need them.
+        # The base-frame points of the window (only the cloud and FPFH features need them), filled
+        # in per segment where its crop reads them: the window between objects is never computed.
         xyz = table_height = None
         if self.model.groups.cloud or self.model.groups.fpfh:
-            shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - u_lo, "cy": intrinsics.cy - v_lo})
-            xyz = points_image(depth_w, shifted, frame.camera_to_base)
-            if table is not None:
-                table_height = np.where(valid, table.height_of(xyz), 0.0)
+            xyz = np.zeros(depth_w.shape + (3,))
+            table_height = np.zeros(depth_w.shape) if table is not None else None
         color = frame.color[window.rows, window.cols]
         scene_points = inputs.segmentation.scene.points
         walls = {segment.segment_id: (hidden_walls(segment.points, table, self.params.hidden_spacing_m)
@@ -272,13 +271,14 @@ class RectangleDetector(Detector):
         poses = []
         for segment in segments:
             floor_z = None if table is not None else float(segment.points[:, 2].min())
-            height = table_height
-            if xyz is not None and table is None:
-                height = np.where(valid, xyz[..., 2] - floor_z, 0.0)
             mask = segment.mask[window.rows, window.cols]
             seg_depth = depth_w[mask & valid]
             depth_m = float(np.median(seg_depth)) if len(seg_depth) else self.params.reference_depth_m
-            obj = S.ObjectImage(color, xyz, valid, height, mask, intrinsics.fx, depth_m)
+            obj = S.ObjectImage(color, xyz, valid, table_height, mask, intrinsics.fx, depth_m)
+            if xyz is not None:
+                self._fill_points(obj, window, inputs, xyz, table_height)
+                if table is None:  # heights above the segment's lowest point instead
+                    obj = replace(obj, height=np.where(valid, xyz[..., 2] - floor_z, 0.0))
             max_width_px = inputs.gripper.max_opening * intrinsics.fx / depth_m
             # More rectangles than kept: those whose object does not fit between the fingers drop out.
             found, counts = find_rectangles(obj, self.model, self.settings, self.params.rerank, 8 * self.params.top_k,
@@ -287,8 +287,11 @@ class RectangleDetector(Detector):
             centre_xy = segment.points[:, :2].mean(axis=0)
             reach = float(np.linalg.norm(segment.points[:, :2] - centre_xy, axis=1).max()) + HAND_REACH_M
             nearby = _within(scene_points, centre_xy, reach)
-            rows, cols = np.nonzero(mask)
-            object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
+            if table_height is not None:  # the same values as heights.at, already computed
+                object_height = float(np.percentile(table_height[mask], 98))
+            else:
+                rows, cols = np.nonzero(mask)
+                object_height = float(np.percentile(heights.at(cols + u_lo, rows + v_lo, floor_z), 98))
             found = [replace(rect, centre=(rect.centre[0] + u_lo, rect.centre[1] + v_lo)) for rect in found]  # full image
             order = list(range(len(found)))
             if self.params.narrow_first_m is not None and len(found) > 1:
@@ -316,6 +319,24 @@ class RectangleDetector(Detector):
                     if kept == self.params.top_k:
                         break
         return sorted(poses, key=lambda pose: pose.score, reverse=True)
+
+    def _fill_points(self, obj: S.ObjectImage, window: "_Window", inputs: DetectionInput, xyz: np.ndarray,
+                     table_height: np.ndarray | None) -> None:
+        """Write the base-frame points (and heights above the table) of the window's pixels the
+        object's crop reads into ``xyz`` (and ``table_height``); a pixel's values do not depend on
+        which part of the window they are computed with."""
+        bounds = S.crop_bounds(obj, self.settings)
+        if bounds is None:
+            return
+        x_lo, x_hi, y_lo, y_hi = bounds
+        part = (slice(y_lo, y_hi), slice(x_lo, x_hi))
+        intrinsics = inputs.frame.header.intrinsics
+        shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - window.u_lo - x_lo,
+                                                "cy": intrinsics.cy - window.v_lo - y_lo})
+        xyz[part] = points_image(inputs.foreground.depth[window.rows, window.cols][part], shifted,
+                                 inputs.frame.camera_to_base)
+        if table_height is not None:
+            table_height[part] = np.where(obj.valid[part], inputs.segmentation.table.height_of(xyz[part]), 0.0)
 
     def _fit(self, position: np.ndarray, points: np.ndarray, approach: np.ndarray, closing_unit: np.ndarray,
              opening: float, inputs: DetectionInput, scene_points: np.ndarray) -> tuple[np.ndarray, float, float] | None:

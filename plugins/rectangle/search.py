@@ -200,26 +200,39 @@ def _strip_codes(rotated_color: np.ndarray | None, rotated_cloud: np.ndarray | N
     return codes
 
 
-def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGroups,
-               max_width_px: float | None = None, extra_region: np.ndarray | None = None) -> Crop | None:
-    """Crop around the object's mask (and ``extra_region``'s points, (K, 2) x y), shrink, rotate.
-    ``max_width_px``: the widest opening the gripper has, in full-image pixels at the object."""
-    rows, cols = np.nonzero(obj.mask)
+def candidate_size_scale(obj: ObjectImage, settings: SearchSettings) -> float:
+    """Candidate sizes in px are multiplied by this (the object's distance and the focal length)."""
+    return (obj.focal_px / settings.reference_focal_px) * (settings.reference_depth_m / max(obj.depth_m, 1e-3))
+
+
+def crop_bounds(obj: ObjectImage, settings: SearchSettings,
+                extra_region: np.ndarray | None = None) -> tuple[int, int, int, int] | None:
+    """The pixels :func:`build_crop` reads, columns [x_lo, x_hi) and rows [y_lo, y_hi): the mask's
+    (and ``extra_region``'s) bounding box and a margin; None for an empty mask."""
+    cols, rows = np.flatnonzero(obj.mask.any(axis=0)), np.flatnonzero(obj.mask.any(axis=1))
     if len(rows) == 0:
         return None
-    size_scale = (obj.focal_px / settings.reference_focal_px) * (settings.reference_depth_m / max(obj.depth_m, 1e-3))
     # A candidate's corners lie in the mask dilated by the corner margin, so the whole
     # rectangle lies in that region's bounding box: that margin (and rounding) is enough.
-    margin = settings.corner_margin_px * size_scale + 4
-    xs, ys = cols, rows
+    margin = settings.corner_margin_px * candidate_size_scale(obj, settings) + 4
+    xs, ys = cols[[0, -1]], rows[[0, -1]]
     if extra_region is not None and len(extra_region):
         xs = np.concatenate([xs, extra_region[:, 0]])
         ys = np.concatenate([ys, extra_region[:, 1]])
     height, width = obj.mask.shape
-    x_lo = int(max(0, math.floor(xs.min() - margin)))
-    x_hi = int(min(width, math.ceil(xs.max() + margin) + 1))
-    y_lo = int(max(0, math.floor(ys.min() - margin)))
-    y_hi = int(min(height, math.ceil(ys.max() + margin) + 1))
+    return (int(max(0, math.floor(xs.min() - margin))), int(min(width, math.ceil(xs.max() + margin) + 1)),
+            int(max(0, math.floor(ys.min() - margin))), int(min(height, math.ceil(ys.max() + margin) + 1)))
+
+
+def build_crop(obj: ObjectImage, settings: SearchSettings, groups: F.FeatureGroups,
+               max_width_px: float | None = None, extra_region: np.ndarray | None = None) -> Crop | None:
+    """Crop around the object's mask (and ``extra_region``'s points, (K, 2) x y), shrink, rotate.
+    ``max_width_px``: the widest opening the gripper has, in full-image pixels at the object."""
+    bounds = crop_bounds(obj, settings, extra_region)
+    if bounds is None:
+        return None
+    x_lo, x_hi, y_lo, y_hi = bounds
+    size_scale = candidate_size_scale(obj, settings)
     scale = settings.work_scale * settings.reference_focal_px / obj.focal_px  # same working pixel at any resolution
     crop_w = max(2, int(round((x_hi - x_lo) * scale)))
     crop_h = max(2, int(round((y_hi - y_lo) * scale)))
