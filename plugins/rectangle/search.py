@@ -392,28 +392,33 @@ def linear_scores(crop: Crop, rects: Rectangles, strip_weights: np.ndarray, fpfh
 
     ``strip_weights`` (3, C·15) and ``fpfh_weights`` (33,) are the model's weights (already
     divided by the feature scales); the constant term does not change a ranking."""
-    scores = np.zeros(len(rects))
     tables = strip_tables(strip_weights)
-    for index, rows in _rows_by_view(rects):
-        view = crop.views[index]
-        integral = view.weighted_integral(tables)
-        flat, row_step = integral.ravel(), integral.shape[1] * F.STRIPS
-        x0, y0, s, h = rects.x0[rows], rects.y0[rows], rects.strip[rows], rects.height[rows]
-        area = (s * h).astype(np.float64)
-        total = np.zeros(len(x0))
-        ax, ay = view.active[:2]  # candidates lie in the active region
-        # Flat indices into the (rows, columns, strips) integral: four corner look-ups a strip.
-        top = (y0 - ay) * row_step
-        bottom = top + h * row_step
-        left = (x0 - ax) * F.STRIPS
-        for k in range(F.STRIPS):
-            xa = left + k * (s * F.STRIPS) + k
-            xb = xa + s * F.STRIPS
-            total += (flat[bottom + xb] - flat[top + xb] - flat[bottom + xa] + flat[top + xa]) / area
-        if fpfh_weights is not None and view.fpfh_integral is not None:
-            sums = box_sums(view.fpfh_integral, x0, y0, x0 + 3 * s, y0 + h)
-            total += sums[:, :F.FPFH_BINS] @ fpfh_weights / np.maximum(sums[:, F.FPFH_BINS], 1.0)
-        scores[rows] = total
+    # Every view's integral in one flat array: a candidate's four corner look-ups a strip are
+    # flat indices (its view's offset, rows of (columns + 1) · 3 values, 3 strips interleaved).
+    used = np.flatnonzero(np.bincount(rects.view, minlength=len(crop.views)))
+    integrals = [crop.views[index].weighted_integral(tables) for index in used]
+    offset, row_step, ax, ay = (np.zeros(len(crop.views), dtype=np.int64) for _ in range(4))
+    offset[used] = np.cumsum([0] + [integral.size for integral in integrals[:-1]])
+    row_step[used] = [integral.shape[1] * F.STRIPS for integral in integrals]
+    ax[used] = [crop.views[index].active[0] for index in used]  # candidates lie in the active region
+    ay[used] = [crop.views[index].active[1] for index in used]
+    flat = np.concatenate([integral.ravel() for integral in integrals]) if integrals else np.zeros(0)
+    view, x0, y0, s, h = rects.view, rects.x0, rects.y0, rects.strip, rects.height
+    area = (s * h).astype(np.float64)
+    scores = np.zeros(len(rects))
+    top = offset[view] + (y0 - ay[view]) * row_step[view]
+    bottom = top + h * row_step[view]
+    left = (x0 - ax[view]) * F.STRIPS
+    for k in range(F.STRIPS):
+        xa = left + k * (s * F.STRIPS) + k
+        xb = xa + s * F.STRIPS
+        scores += (flat[bottom + xb] - flat[top + xb] - flat[bottom + xa] + flat[top + xa]) / area
+    if fpfh_weights is not None:
+        for index, rows in _rows_by_view(rects):
+            fpfh_integral = crop.views[index].fpfh_integral
+            if fpfh_integral is not None:
+                sums = box_sums(fpfh_integral, x0[rows], y0[rows], x0[rows] + 3 * s[rows], y0[rows] + h[rows])
+                scores[rows] += sums[:, :F.FPFH_BINS] @ fpfh_weights / np.maximum(sums[:, F.FPFH_BINS], 1.0)
     return scores
 
 
