@@ -122,7 +122,12 @@ EDGE_WEIGHTS = tuple((2.0 / np.abs(k).sum() * np.cos(np.radians(a)), 2.0 / np.ab
 
 
 def image_codes(rgb: np.ndarray) -> np.ndarray:
-    """The 17 filter channels of an RGB image as codes: (H, W, 17) uint8 (value = code / 255).
+    """The 17 filter channels of an RGB image as codes: (H, W, 17) uint8 (value = code / 255)."""
+    return cv2.merge(image_planes(rgb)).reshape(rgb.shape[:2] + (IMAGE_CHANNELS,))
+
+
+def image_planes(rgb: np.ndarray) -> list[np.ndarray]:
+    """:func:`image_codes` as 17 (H, W) uint8 planes.
 
     Colour to YCbCr (OpenCV's 8-bit conversion); the 6 edge filters and 9 Laws' masks on Y,
     the first Laws' mask on Cb and Cr."""
@@ -136,7 +141,7 @@ def image_codes(rgb: np.ndarray) -> np.ndarray:
     kernel, delta = CHROMA_FILTER
     planes += [cv2.filter2D(np.ascontiguousarray(ycrcb[..., channel]), cv2.CV_8U, kernel, delta=delta,
                             borderType=cv2.BORDER_REPLICATE) for channel in (2, 1)]  # Cb, Cr
-    return cv2.merge(planes).reshape(rgb.shape[:2] + (IMAGE_CHANNELS,))
+    return planes
 
 
 def surface_fit(xyz: np.ndarray, valid: np.ndarray, window: int = SURFACE_WINDOW) -> tuple[np.ndarray, np.ndarray]:

@@ -62,8 +62,8 @@ class View:
     to_crop: np.ndarray  # (2, 3) affine, view pixel -> crop pixel (working scale)
     from_crop: np.ndarray  # (2, 3) its inverse
     size: int  # the view is size × size
-    codes: np.ndarray  # (size, size, C) uint8: the strip channels, value = code / 255
-    active: tuple[int, int, int, int]  # x, y, width, height: where codes are computed (0 elsewhere)
+    codes: np.ndarray  # (h, w, C) uint8: the strip channels of the active region, value = code / 255
+    active: tuple[int, int, int, int]  # x, y, w, h: the region the codes cover (the channels are 0 elsewhere)
     fpfh_integral: np.ndarray | None  # (34, size + 1, size + 1): 33 bins, then the point count
     centre_mask: np.ndarray  # (size, size) bool, the object's pixels
     corner_mask: np.ndarray  # (size, size) bool, dilated
@@ -74,7 +74,9 @@ class View:
     def channels(self) -> np.ndarray:
         """(C, size, size) float32 channel values in [0, 1]."""
         if self._channels is None:
-            self._channels = np.moveaxis(self.codes, -1, 0).astype(np.float32) / F.LEVELS
+            x, y, w, h = self.active
+            self._channels = np.zeros((self.codes.shape[2], self.size, self.size), dtype=np.float32)
+            self._channels[:, y:y + h, x:x + w] = np.moveaxis(self.codes, -1, 0).astype(np.float32) / F.LEVELS
         return self._channels
 
     @property
@@ -94,11 +96,11 @@ class View:
         one table look-up per channel (OpenCV's LUT, all channels at once) and a sum over
         channels give the weighted image; the memberships are never built."""
         c = self.codes.shape[2]
-        x, y, w, h = self.active
+        _, _, w, h = self.active
         weighted = np.zeros((h, w, F.STRIPS), dtype=np.float32)
         if c and w and h:
             ones = np.ones(c, dtype=np.float32)
-            codes = np.ascontiguousarray(self.codes[y:y + h, x:x + w] if c > 1 else self.codes[y:y + h, x:x + w, 0])
+            codes = self.codes if c > 1 else np.ascontiguousarray(self.codes[..., 0])
             for k in range(F.STRIPS):
                 weighted[..., k] = (cv2.LUT(codes, tables[k]).reshape(-1, c) @ ones).reshape(h, w)
         return cv2.integral(weighted).reshape(h + 1, w + 1, F.STRIPS)
@@ -182,22 +184,20 @@ FILTER_REACH = 2  # the largest filter (5×5) reads this many pixels beyond a pi
 
 def _strip_codes(rotated_color: np.ndarray | None, rotated_cloud: np.ndarray | None, groups: F.FeatureGroups,
                  active: tuple[int, int, int, int], size: int) -> np.ndarray:
-    """(size, size, C) codes of a view, computed only in ``active`` (x, y, w, h; 0 elsewhere).
-    The filters read the view's pixels up to FILTER_REACH beyond it, so the values there are
-    those of filtering the whole view."""
-    codes = np.zeros((size, size, groups.strip_channels), dtype=np.uint8)
+    """(h, w, C) codes of a view's ``active`` region (x, y, w, h).  The filters read the view's
+    pixels up to FILTER_REACH beyond it, so the values are those of filtering the whole view."""
     x, y, w, h = active
     if not (w and h and groups.strip_channels):
-        return codes
-    xa, ya = max(0, x - FILTER_REACH), max(0, y - FILTER_REACH)
-    xb, yb = min(size, x + w + FILTER_REACH), min(size, y + h + FILTER_REACH)
-    inner = (slice(y - ya, y - ya + h), slice(x - xa, x - xa + w))
-    region = codes[y:y + h, x:x + w]
+        return np.zeros((h, w, groups.strip_channels), dtype=np.uint8)
+    planes = []
     if groups.image:
-        region[..., :F.IMAGE_CHANNELS] = F.image_codes(np.ascontiguousarray(rotated_color[ya:yb, xa:xb]))[inner]
+        xa, ya = max(0, x - FILTER_REACH), max(0, y - FILTER_REACH)
+        xb, yb = min(size, x + w + FILTER_REACH), min(size, y + h + FILTER_REACH)
+        inner = (slice(y - ya, y - ya + h), slice(x - xa, x - xa + w))
+        planes += [plane[inner] for plane in F.image_planes(np.ascontiguousarray(rotated_color[ya:yb, xa:xb]))]
     if groups.cloud:
-        region[..., groups.strip_channels - F.CLOUD_CHANNELS:] = rotated_cloud[y:y + h, x:x + w]
-    return codes
+        planes += list(cv2.split(np.ascontiguousarray(rotated_cloud[y:y + h, x:x + w])))
+    return cv2.merge(planes).reshape(h, w, groups.strip_channels)
 
 
 def candidate_size_scale(obj: ObjectImage, settings: SearchSettings) -> float:
