@@ -147,3 +147,37 @@ def test_the_hand_check_sees_neighbours_under_the_fingers_and_the_palm_but_not_t
     palm_neighbour = np.array([[0.5 - 0.09, 0.0, 0.70]])  # 9 cm aside, 6 cm above the fingertips: the palm's reach
     assert collides(target, table, palm_neighbour)
     assert not collides(target, table, palm_neighbour - [0.0, 0.0, 0.03])  # lower than the palm's face
+
+
+def test_the_points_filled_in_per_segment_give_each_crop_what_the_whole_windows_points_give():
+    """The detector computes the window's base-frame points only where a segment's crop reads
+    them: each crop (all 12 views' channels) must be what it is with every pixel's point."""
+    from grasp_daemon.geometry import points_image
+    from grasp_daemon_plugins.rectangle import features as F
+    from grasp_daemon_plugins.rectangle import search as S
+    from grasp_daemon_plugins.rectangle.detector import _Window
+
+    frame, foreground, segmentation = segment_scene(BOXES)
+    inputs = DetectionInput(frame=frame, foreground=foreground, segmentation=segmentation, gripper=GRIPPER)
+    detector = RectangleDetector(RectangleParams())
+    depth, intrinsics, table = foreground.depth, frame.header.intrinsics, segmentation.table
+    window = _Window(40, 30, depth.shape[1] - 20, depth.shape[0] - 10)  # offset, as the detector's is
+    depth_w = depth[window.rows, window.cols]
+    valid = depth_w > 0
+    shifted = intrinsics.model_copy(update={"cx": intrinsics.cx - window.u_lo, "cy": intrinsics.cy - window.v_lo})
+    every_point = points_image(depth_w, shifted, frame.camera_to_base)
+    every_height = np.where(valid, table.height_of(every_point), 0.0)
+    color = frame.color[window.rows, window.cols]
+    groups = F.FeatureGroups.from_names(["image", "cloud"])
+    assert len(segmentation.segments) == 2
+    for segment in segmentation.segments:
+        mask = segment.mask[window.rows, window.cols]
+        depth_m = float(np.median(depth_w[mask & valid]))
+        xyz, height = np.zeros_like(every_point), np.zeros_like(every_height)
+        filled = S.ObjectImage(color, xyz, valid, height, mask, intrinsics.fx, depth_m)
+        detector._fill_points(filled, window, inputs, xyz, height)
+        assert 0 < np.count_nonzero(height) < np.count_nonzero(every_height)  # some, not all, of the window
+        whole = S.ObjectImage(color, every_point, valid, every_height, mask, intrinsics.fx, depth_m)
+        for a, b in zip(S.build_crop(filled, detector.settings, groups).views,
+                        S.build_crop(whole, detector.settings, groups).views, strict=True):
+            assert np.array_equal(a.channels, b.channels)
