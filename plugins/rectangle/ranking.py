@@ -58,10 +58,14 @@ class RankSVM:
     end in ``_``).  Features are standardised first; ``decision_function`` ranks."""
 
     def __init__(self, C: float = 0.01, min_grade_gap: float = 0.25, max_pairs_per_image: int = 150,
-                 random_state: int = 0):
+                 tol: float = 1e-3, random_state: int = 0):
         self.C = C
         self.min_grade_gap = min_grade_gap
         self.max_pairs_per_image = max_pairs_per_image
+        # The pairwise problem is flat near its optimum: scikit-learn's default 1e-4 takes 149
+        # iterations (145 s on the shipped model's 59 926 pairs), 1e-3 takes 11 (33 s), for an
+        # objective 0.007 % higher and the same first grasp on 57 of 59 segments.
+        self.tol = tol
         self.random_state = random_state
 
     def fit(self, features: np.ndarray, grades: np.ndarray, image_ids: np.ndarray) -> "RankSVM":
@@ -77,7 +81,8 @@ class RankSVM:
                                                     self.min_grade_gap, self.max_pairs_per_image, rng)
         if len(np.unique(labels)) < 2:
             raise ValueError("no pair of rectangles of one image has different grades: nothing to rank")
-        svm = LinearSVC(C=self.C, fit_intercept=False, dual="auto", max_iter=5000, random_state=self.random_state)
+        svm = LinearSVC(C=self.C, fit_intercept=False, dual="auto", tol=self.tol, max_iter=5000,
+                        random_state=self.random_state)
         svm.fit(differences, labels)
         self.coef_ = svm.coef_.ravel()
         self.pairs_ = len(labels)

@@ -42,6 +42,7 @@ class TrainSettings:
     max_pairs_per_image: int = 150
     seed: int = 0
     groups: tuple[str, ...] = ALL_GROUPS.names
+    tol: float = 1e-3  # the SVM's stopping tolerance (liblinear's primal solver)
 
 
 IMAGE_ID_STRIDE = cornell.MAX_IMAGE_NUMBER + 1  # several directories: image id = index · stride + number
@@ -227,7 +228,7 @@ def fit(data: ImageFeatures, train: TrainSettings, rows=slice(None), metadata: d
     x = data.matrix(groups, rows)
     grades, images = data.grades[rows], data.image[rows]
     kwargs = dict(C=train.C, min_grade_gap=train.min_grade_gap, max_pairs_per_image=train.max_pairs_per_image,
-                  random_state=train.seed)
+                  tol=train.tol, random_state=train.seed)
     full = RankSVM(**kwargs).fit(x, grades, images)
     # Without non-linear features the first stage sees every feature: the same fit, done once.
     cheap = full if groups.linear_size == groups.size else RankSVM(**kwargs).fit(x[:, :groups.linear_size], grades, images)
