@@ -38,6 +38,12 @@ def points_image(depth: np.ndarray, intrinsics: Intrinsics, camera_to_base: np.n
     return points
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: np.cross's formula (the same values) without its overhead, which
+    costs more than the rest of a grasp's geometry when called per candidate."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ transform[:3, :3].T + transform[:3, 3]
 

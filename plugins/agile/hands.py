@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from grasp_daemon.geometry import cross
 from grasp_daemon.types import TablePlane
 
 from .params import AgileParams
@@ -39,10 +40,8 @@ class Hand:
 
 def hand_rotation(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
     """The hand's axes (closing, finger pad width, approach) as columns, in the base frame.
-    The cross product is written out: np.cross costs ~0.1 ms on two 3-vectors (same result)."""
-    a, c = approach, closing
-    pad = np.array([a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]])
-    return np.column_stack([closing, pad, approach])
+    (``geometry.cross``: np.cross costs ~0.1 ms on two 3-vectors.)"""
+    return np.column_stack([closing, cross(approach, closing), approach])
 
 
 def rotations(

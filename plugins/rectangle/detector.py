@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from grasp_daemon.geometry import DOWN, camera_points, points_image, transform_points, unit
+from grasp_daemon.geometry import DOWN, camera_points, cross, points_image, transform_points, unit
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
@@ -38,11 +38,6 @@ def _median(values: np.ndarray) -> float:
     ordered = np.sort(values, axis=None)
     n = len(ordered)
     return float((ordered[(n - 1) // 2] + ordered[n // 2]) / 2)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross costs more than the rest of a pose)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class RectangleParams(StageParams):
@@ -208,7 +203,7 @@ def fit_between_fingers(points: np.ndarray, position: np.ndarray, approach: np.n
     axis.  A rectangle narrower than that opens to fit; one that cannot fit in the gripper is dropped."""
     relative = points - position
     above = relative @ -approach >= -0.005  # at or above the fingertips
-    band = np.abs(relative @ _cross(approach, closing_unit)) <= band_m / 2
+    band = np.abs(relative @ cross(approach, closing_unit)) <= band_m / 2
     along = relative[above & band] @ closing_unit
     needed = 2 * float(np.abs(along).max()) if len(along) else 0.0
     if centre_on_object and len(along):

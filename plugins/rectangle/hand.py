@@ -10,6 +10,7 @@ import math
 import cv2
 import numpy as np
 
+from grasp_daemon.geometry import cross
 from grasp_daemon.types import TablePlane
 
 # The simulated Franka Panda hand (grasp_daemon/sim/gripper.py): its palm's collision mesh
@@ -42,8 +43,7 @@ def hand_collisions(points: np.ndarray, position: np.ndarray, approach: np.ndarr
     candidate = behind >= -clearance
     relative, behind = relative[candidate], behind[candidate]
     along = np.abs(relative @ closing)
-    a, c = approach, closing
-    side = np.array([a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]])  # a × c
+    side = cross(approach, closing)
     across = np.abs(relative @ side)
     in_palm = ((behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance)
                & (across <= PALM_HALF_WIDTH_M + clearance))
