@@ -56,6 +56,17 @@ params:
 gripper:                 # detectors and the grasp filter respect these
   max_opening: 0.08    # m
   finger_depth: 0.04   # m
+  pose_uncertainty:    # how well the camera-to-robot calibration is known (docs/robustness.md)
+    translation_m: 0.0   # a careful ChArUco hand-eye calibration: 0.002, a quick one: 0.003
+    rotation_deg: 0.0    # careful: 0.2, quick: 0.5 (at 0.6 m from the camera 0.5° moves a grasp 5 mm)
+
+# Every detector's poses, before the grasp filter: each pose's score times its robust quality, the
+# share of pose perturbations (gripper.pose_uncertainty) under which the hand gets in without
+# touching anything and closes on its object (docs/robustness.md); openings grow by the uncertainty.
+ranking:
+  enabled: true
+  samples: 12
+  weight: 1.0
 
 # Always applied after the detector: nothing outside this box, wider than
 # gripper.max_opening or tilted more than this from straight down is published.

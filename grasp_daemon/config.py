@@ -20,6 +20,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
+from grasp_daemon.grasping.robustness import RobustnessSettings
 from grasp_daemon.install.extras import missing_extra_message
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
@@ -27,7 +28,7 @@ from grasp_daemon.ros2.discovery import ROS_NAME
 from grasp_daemon.ros2.input import Ros2InputSettings
 from grasp_daemon.ros2.publisher import Ros2Settings
 from grasp_daemon.stages import STAGE_KINDS, StageParams
-from grasp_daemon.types import GripperLimits
+from grasp_daemon.types import GripperLimits, PoseUncertainty
 
 
 class _Section(BaseModel):
@@ -168,12 +169,26 @@ class Keys(_Section):
     alive: str = "grasp_daemon/alive"
 
 
+class PoseUncertaintySettings(_Section):
+    """How well the cell knows where its camera is: a careful ChArUco hand-eye calibration is about
+    2 mm / 0.2°, a quick one 3 mm / 0.5° (docs/robustness.md)."""
+
+    translation_m: float = Field(default=0.0, ge=0, le=0.05, description="calibration translation error, m")
+    rotation_deg: float = Field(default=0.0, ge=0, le=10, description="calibration rotation error (about the camera), degrees")
+
+
 class GripperSettings(_Section):
     max_opening: float = Field(default=0.08, gt=0, le=0.5, description="m")
     finger_depth: float = Field(default=0.04, gt=0, le=0.2, description="m")
+    pose_uncertainty: PoseUncertaintySettings = Field(
+        default=PoseUncertaintySettings(),
+        description="the cell's calibration accuracy: detectors keep this much clearance, openings grow by it "
+                    "and poses are ranked by how well they tolerate it")
 
     def limits(self) -> GripperLimits:
-        return GripperLimits(max_opening=self.max_opening, finger_depth=self.finger_depth)
+        uncertainty = PoseUncertainty(translation_m=self.pose_uncertainty.translation_m,
+                                      rotation_deg=self.pose_uncertainty.rotation_deg)
+        return GripperLimits(max_opening=self.max_opening, finger_depth=self.finger_depth, pose_uncertainty=uncertainty)
 
 
 class FoxgloveSettings(_Section):
@@ -240,6 +255,8 @@ class DaemonConfig(_Section):
     )
     gripper: GripperSettings = GripperSettings()
     grasp_filter: GraspFilterConfig = GraspFilterConfig()
+    ranking: RobustnessSettings = Field(
+        default=RobustnessSettings(), description="every detector's poses ranked by robust quality (docs/robustness.md)")
     ros2: Ros2Settings = Ros2Settings()
     foxglove: FoxgloveSettings = FoxgloveSettings()
     input: Literal["native", "ros2"] = Field(

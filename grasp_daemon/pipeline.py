@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass, replace
 
 from grasp_daemon.config import ResolvedConfig
+from grasp_daemon.grasping.ranking import rank_robustly
 from grasp_daemon.safety import SafetyGate
 from grasp_daemon.stages import (
     BackgroundModel,
@@ -22,7 +23,7 @@ from grasp_daemon.stages import (
 )
 from grasp_daemon.types import DetectionInput, Frame, GraspMessage, GraspPose, PipelineResult, SegmentClass
 
-TIMED_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor")
+TIMED_STAGES = ("background", "segmentation", "classifier", "detector", "ranking", "filter", "executor")
 
 
 class StageFailure(Exception):
@@ -68,7 +69,7 @@ class Pipeline:
         self.executor.close()
 
     def perceive(self, frame: Frame) -> PipelineResult:
-        """Background, segmentation, detector and filter: the poses to publish, best first.
+        """Background, segmentation, detector, robust ranking and filter: the poses to publish, best first.
 
         The stages see the frame without its ``scene`` (ground truth a detector must not read);
         the result keeps the full frame for the executor.  Raises :class:`StageFailure`
@@ -83,8 +84,11 @@ class Pipeline:
             segmentation = self.segmenter.segment(seen, foreground)
         with _Timed("classifier", frame, latency):
             classes = self.classifier.classify(seen, segmentation) if self.classifier is not None else ()
+        detection_input = DetectionInput(seen, foreground, segmentation, config.gripper.limits())
         with _Timed("detector", frame, latency):
-            proposed = self.detector.detect(DetectionInput(seen, foreground, segmentation, config.gripper.limits()))
+            proposed = self.detector.detect(detection_input)
+        with _Timed("ranking", frame, latency):
+            proposed = rank_robustly(proposed, detection_input, config.ranking)
         with _Timed("filter", frame, latency):
             kept, filtered_out = self.gate.admit(with_classes(proposed, classes))
             # Scores are finite once through the gate, so the sort is total and the cut keeps the best.

@@ -277,11 +277,25 @@ class DetectionInput:
 
 
 @dataclass(frozen=True)
+class PoseUncertainty:
+    """How well the cell knows where the camera is (its hand-eye calibration): a grasp seen in the
+    frame may really be off by ``translation_m`` plus a rotation of ``rotation_deg`` about the camera."""
+
+    translation_m: float = 0.0
+    rotation_deg: float = 0.0
+
+
+@dataclass(frozen=True)
 class GripperLimits:
     """What every detector must respect; the grasp filter enforces it again."""
 
     max_opening: float = 0.08  # m
     finger_depth: float = 0.04  # m, how far the fingers reach past the palm
+    pose_uncertainty: PoseUncertainty = PoseUncertainty()
+
+    def clearance_for(self, distance_to_camera: float) -> float:
+        """How far a grasp may be from where it was seen, at this distance from the camera, m."""
+        return self.pose_uncertainty.translation_m + math.radians(self.pose_uncertainty.rotation_deg) * distance_to_camera
 
 
 Vector3 = list[float]

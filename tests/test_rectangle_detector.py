@@ -127,7 +127,7 @@ def test_train_and_evaluate_commands_run_on_a_generated_dataset(tmp_path):
 def test_the_hand_check_sees_neighbours_under_the_fingers_and_the_palm_but_not_the_grasped_object():
     """A 4 cm wide object grasped from above with a 6 cm opening: its own points lie between
     the fingers; a neighbour where a finger comes down, or tall enough to meet the palm, collides."""
-    from grasp_daemon_plugins.rectangle.hand import hand_collides
+    from grasp_daemon.grasping.hand import hand_collides
 
     down, closing = np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])
     position = np.array([0.5, 0.0, 0.64])  # between the fingertips, 2 cm below the object's top at 0.66

@@ -10,7 +10,7 @@ from synthetic import Box, box_of, segment_scene
 
 from grasp_daemon.types import DetectionInput, GripperLimits, TablePlane
 from grasp_daemon_plugins.rectangle.detector import RectangleDetector, RectangleParams, depth_below_widest, narrow_first
-from grasp_daemon_plugins.rectangle.hand import hidden_walls
+from grasp_daemon.grasping.hand import hidden_walls
 
 GRIPPER = GripperLimits(max_opening=0.08, finger_depth=0.04)
 TABLE = TablePlane(normal=np.array([0.0, 0.0, 1.0]), offset=-0.625,

@@ -59,7 +59,7 @@ from grasp_daemon.sim.scenarios import SCENARIOS, scenario_scene_spec
 from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, parse_object_spec
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, SceneObject, StageLatency
 
-LATENCY_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor", "total")
+LATENCY_STAGES = ("background", "segmentation", "classifier", "detector", "ranking", "filter", "executor", "total")
 DEFAULT_SCENES = 100  # a rate over ~300 objects is about ±5 points
 GRASPABLE = "graspable"  # the reference ceiling's name in comparisons
 DOCS_BEGIN, DOCS_END = "<!-- judge:begin -->", "<!-- judge:end -->"

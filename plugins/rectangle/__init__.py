@@ -12,7 +12,7 @@ Seeds 000 (features, SVM-rank, metric) and 001 (dataset, search).  One module pe
 * :mod:`.grading`: physics grades of training rectangles from the simulator;
 * :mod:`.training`: training and evaluation on a Cornell-layout directory;
 * :mod:`.metric`: the rectangle metric (angle within 30°, intersection over predicted area);
-* :mod:`.hand`: the hand's collision check against the scene's points;
+* the hand's collision check against the scene's points is :mod:`grasp_daemon.grasping.hand`;
 * :mod:`.detector`: the stage plugin and the rectangle-to-3-D-grasp conversion;
 * :mod:`.commands`: ``grasp-daemon train rectangle`` and ``grasp-daemon evaluate rectangle``.
 """

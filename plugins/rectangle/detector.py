@@ -12,13 +12,14 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from grasp_daemon.geometry import DOWN, cross, transform_points, unit
+from grasp_daemon.grasping.robustness import uncertainty_slack
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.perception.camera import camera_points, points_image
 from grasp_daemon.stages import Detector, StageParams, StageSpec
 from grasp_daemon.types import DetectionInput, GraspPose, Intrinsics, Segment, TablePlane
 from grasp_daemon_plugins.rectangle import search as S
 from grasp_daemon_plugins.rectangle.detection import FoundRectangle, find_rectangles
-from grasp_daemon_plugins.rectangle.hand import FINGER_LENGTH_M, HAND_REACH_M, hand_collisions, hidden_walls
+from grasp_daemon.grasping.hand import FINGER_LENGTH_M, HAND_REACH_M, hand_collisions, hidden_walls
 from grasp_daemon_plugins.rectangle.ranking import ModelFileError, RectangleModel
 
 DEFAULT_MODEL = Path(__file__).with_name("model") / "rectangle"
@@ -408,7 +409,8 @@ class RectangleDetector(Detector):
             palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
             descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
                                                            self.params.finger_band_m), palm_limit))
-        descend = max(0.0, min(descend, top_height - self.params.table_clearance))
+        # The cell's pose uncertainty keeps the fingertips that much farther from the table.
+        descend = max(0.0, min(descend, top_height - self.params.table_clearance - uncertainty_slack(inputs)))
         points = np.concatenate([segment.points, walls]) if len(walls) else segment.points
         fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
         if fit is None:

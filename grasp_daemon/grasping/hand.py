@@ -1,7 +1,6 @@
-"""Does the gripper's hand meet the scene on its way to a grasp?  A check on the scene's points
-with the simulated Panda hand's boxes (palm and finger pads), for the detector to drop poses
-the executor would abort with ``collision_on_approach``; and the objects' hidden sides, which
-that check cannot see."""
+"""The simulated Panda hand as boxes (palm and finger pads) and whether it meets the scene on its way
+to a grasp: a check on the scene's points, for a detector to drop poses the executor would abort
+with ``collision_on_approach``; and the objects' hidden sides, which that check cannot see."""
 
 from __future__ import annotations
 

@@ -1,0 +1,153 @@
+"""How well a grasp tolerates the cell: its expected success over perturbations of the pose,
+estimated on the frame's points (after Dex-Net 2.0's robust grasp quality, which averages a grasp's
+quality over perturbations; Mahler et al., RSS 2017).
+
+A cell knows where the camera is only to within its calibration (``gripper.pose_uncertainty``):
+a translation of ``translation_m`` and a rotation of ``rotation_deg`` about the camera, which at
+the grasp adds ``rotation × distance from the camera``.  Each of ``samples`` perturbations moves the
+hand by such an error (a fixed draw, so the ranking is deterministic) and asks, on the points:
+
+- **free**: the hand's boxes (palm and fingers, :mod:`.hand`, opened to the published width) meet
+  no point on the way in, and the fingertips stay above the table plane;
+- **caught**: points of the grasp's segment lie between the finger pads, so closing meets the object.
+
+Slips, most of an ideal cell's failures, were tried as a third term (the bite's depth, contact
+normals out of a sampled friction cone, the centre of mass's lever about the closing line): on the
+tuning objects none of them told a slip from a lift (ROC AUC 0.43–0.54 against the simulator's
+outcomes, where the agile forest's own score reaches 0.83), so the quality leaves holding to the
+detector's score (docs/robustness.md).
+
+The robust quality is the share of perturbations that are free and caught; a pose's published score
+becomes ``score × quality ** weight``.  The published width grows by the uncertainty on each side
+(at most the gripper's opening), so the fingers still clear the object when it is not quite where
+it was seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation
+
+from grasp_daemon.geometry import cross
+from grasp_daemon.grasping.hand import (
+    FINGER_LENGTH_M,
+    FINGER_PAD_WIDTH_M,
+    FINGER_THICKNESS_M,
+    HAND_REACH_M,
+    PALM_HALF_LENGTH_M,
+    PALM_HALF_WIDTH_M,
+)
+from grasp_daemon.types import DetectionInput, GraspPose, PoseUncertainty, TablePlane
+
+_MIN_CAUGHT_POINTS = 3
+
+
+class RobustnessSettings(BaseModel):
+    """The robust ranking every detector's poses go through (``ranking`` in the daemon config)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool = Field(default=True, description="rank by robust quality (false: the detector's score alone)")
+    samples: int = Field(default=12, ge=1, le=256, description="pose perturbations per grasp")
+    weight: float = Field(default=1.0, ge=0, le=10, description="published score = score × quality ** weight")
+
+
+@dataclass(frozen=True)
+class GripFeatures:
+    """Per perturbation (each (K,)): whether the hand gets in and closes on the object."""
+
+    free: np.ndarray  # bool
+    caught: np.ndarray  # bool
+
+
+def perturbations(uncertainty: PoseUncertainty, samples: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 3, 3) rotations and (K, 3) translations of the camera's error: each of the full
+    magnitude in a uniformly random direction (as ``--calibration-error`` draws a cell's).  The
+    first sample is the nominal pose."""
+    rng = np.random.default_rng(seed)
+    axes = _unit_rows(rng.normal(size=(samples, 3)))
+    directions = _unit_rows(rng.normal(size=(samples, 3)))
+    rotations = Rotation.from_rotvec(math.radians(uncertainty.rotation_deg) * axes).as_matrix()
+    translations = uncertainty.translation_m * directions
+    rotations[0], translations[0] = np.eye(3), 0.0
+    return rotations, translations
+
+
+def grip_features(pose: GraspPose, width: float, segment_points: np.ndarray, scene_points: np.ndarray,
+                  table: TablePlane | None, camera_position: np.ndarray, rotations: np.ndarray,
+                  translations: np.ndarray) -> GripFeatures:
+    """The grasp's features under each perturbation (the hand moved, the points where they are)."""
+    position = np.asarray(pose.position)
+    approach, closing = np.asarray(pose.approach), np.asarray(pose.closing_axis)
+    side = cross(approach, closing)
+    # The hand as the robot puts it under each error: rotated about the camera, then shifted.
+    positions = (position - camera_position) @ rotations.transpose(0, 2, 1) + camera_position + translations
+    axes = np.stack([closing, side, approach])  # rows: the hand's x, y, z in the base frame
+    hand_axes = axes @ rotations.transpose(0, 2, 1)  # (K, 3, 3): each perturbation's axes as rows
+
+    near = np.linalg.norm(scene_points - position, axis=1) <= HAND_REACH_M + FINGER_LENGTH_M + 0.02
+    scene = _in_hand(scene_points[near], positions, hand_axes)  # (K, M, 3): along, across, ahead
+    free = ~_hand_meets(scene, width)
+    if table is not None:
+        free &= _fingertips_above(table, positions, hand_axes, width)
+
+    local = _in_hand(segment_points, positions, hand_axes)  # (K, N, 3)
+    between = (np.abs(local[..., 1]) <= FINGER_PAD_WIDTH_M / 2) & (local[..., 2] <= 0) \
+        & (local[..., 2] >= -FINGER_LENGTH_M) & (np.abs(local[..., 0]) < width / 2)
+    return GripFeatures(free=free, caught=between.sum(axis=1) >= _MIN_CAUGHT_POINTS)
+
+
+def robust_quality(features: GripFeatures) -> float:
+    """The share of perturbations under which the grasp gets in and closes on the object, in [0, 1]."""
+    return float(np.mean(features.free & features.caught))
+
+
+def widened(width: float, slack_m: float, max_opening: float) -> float:
+    """The opening that still clears the object when it is up to ``slack_m`` off on either side."""
+    return min(width + 2 * slack_m, max_opening)
+
+
+def _unit_rows(vectors: np.ndarray) -> np.ndarray:
+    return vectors / np.linalg.norm(vectors, axis=1, keepdims=True)
+
+
+def _in_hand(points: np.ndarray, positions: np.ndarray, hand_axes: np.ndarray) -> np.ndarray:
+    """(K, N, 3): points in each perturbed hand's frame (along the closing axis, across it, ahead
+    along the approach; the fingertips at ahead 0, the palm behind at negative ahead)."""
+    return np.einsum("knj,kij->kni", points[None, :, :] - positions[:, None, :], hand_axes)
+
+
+def _hand_meets(local: np.ndarray, width: float) -> np.ndarray:
+    """(K,) whether each hand, swept in along its approach, meets one of the points."""
+    along, across, behind = np.abs(local[..., 0]), np.abs(local[..., 1]), -local[..., 2]
+    swept = behind >= 0
+    palm = swept & (behind >= FINGER_LENGTH_M) & (along <= PALM_HALF_LENGTH_M) & (across <= PALM_HALF_WIDTH_M)
+    fingers = swept & (across <= FINGER_PAD_WIDTH_M / 2) & (along >= width / 2) \
+        & (along <= width / 2 + FINGER_THICKNESS_M)
+    return (palm | fingers).any(axis=1)
+
+
+def _fingertips_above(table: TablePlane, positions: np.ndarray, hand_axes: np.ndarray, width: float) -> np.ndarray:
+    """(K,) whether every fingertip corner stays above the table plane."""
+    corners = np.array([[sx * (width / 2 + ox), sy * FINGER_PAD_WIDTH_M / 2, 0.0]
+                        for sx in (-1, 1) for ox in (0.0, FINGER_THICKNESS_M) for sy in (-1, 1)])
+    world = positions[:, None, :] + np.einsum("ci,kij->kcj", corners, hand_axes)
+    return (world @ table.normal + table.offset > 0).all(axis=1)
+
+
+def uncertainty_slack(inputs: DetectionInput) -> float:
+    """How far this frame's grasps may be from where they were seen (``GripperLimits.clearance_for``
+    at the objects' median distance from the camera), m: the clearance a detector adds between the
+    fingertips and the table.  0 in a cell that knows its calibration exactly."""
+    uncertainty = inputs.gripper.pose_uncertainty
+    if uncertainty.translation_m == 0 and uncertainty.rotation_deg == 0:
+        return 0.0
+    centres = [segment.centroid for segment in inputs.segments if len(segment.points)]
+    if not centres:
+        return inputs.gripper.clearance_for(0.0)
+    camera = inputs.frame.camera_to_base[:3, 3]
+    return inputs.gripper.clearance_for(float(np.median(np.linalg.norm(np.array(centres) - camera, axis=1))))
