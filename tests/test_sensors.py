@@ -27,6 +27,20 @@ def box_scene():
         yield scene
 
 
+def test_a_view_through_another_camera_is_that_cameras_full_render_bit_for_bit():
+    # render_view lays the objects' view over a cached view of the table; the scene built with that
+    # camera (the same seed places the same objects) renders everything at once.
+    other = CameraSpec(width=320, height=240, fov_deg=58.0, eye=(0.30, 0.05, TABLE_HEIGHT + 0.7))
+    with TabletopScene(SceneSpec.from_object_spec("random:0-399", 6, 2, camera=CameraSpec(width=160, height=120))) as scene, \
+            TabletopScene(SceneSpec.from_object_spec("random:0-399", 6, 2, camera=other)) as seen_from_other:
+        first = scene.render()
+        for _ in range(2):  # the second time the table's view comes from the cache
+            composed, full = scene.render_view(other), seen_from_other.render()
+            assert np.array_equal(composed.depth, full.depth) and np.array_equal(composed.color, full.color)
+            assert np.array_equal(composed.labels, full.labels) and (composed.labels >= 0).sum() > 100
+        assert np.array_equal(scene.render().color, first.color)  # the table is visible again
+
+
 def test_ideal_is_the_exact_render_bit_for_bit():
     spec = SceneSpec.from_object_spec("random:0-399", 3, 5, camera=CameraSpec(width=160, height=120))
     with TabletopScene(spec) as scene:

@@ -380,6 +380,8 @@ class TabletopScene(PybulletClient):
         self._bodies: list[_Body] = []
         self._sensor_frames = 0  # frames rendered through a sensor, for their default noise streams
         self._empty_table: TabletopScene | None = None  # the background seen through a sensor
+        self._table_only: PybulletClient | None = None  # the table alone, for the views render_view composes
+        self._table_views: dict[CameraSpec, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         try:
             self._build()
         except BaseException:
@@ -564,13 +566,42 @@ class TabletopScene(PybulletClient):
         return self._empty_table.render(sensor, rng or self._sensor_rng())
 
     def render_view(self, camera: CameraSpec) -> Rendering:
-        """The scene as it is through another camera (a stereo pair's second imager, a projector)."""
+        """The scene as it is through another camera (a stereo pair's second imager, a projector).
+
+        TinyRenderer's time goes into the table's screen-filling triangles, and the table never moves:
+        its view through each camera is rendered once (in a client holding only the table) and the
+        objects' view (the table hidden) is laid over it by depth.  Without shadows a fragment's colour
+        depends on its own triangle only, so this is the full render's image (tested bit for bit)."""
         view_matrix, projection_matrix, camera_to_base = self._camera_matrices(camera)
-        return self._render_through(camera, view_matrix, projection_matrix, camera_to_base, self._bodies)
+        table = self._table_view(camera, view_matrix, projection_matrix)
+        colours = self._call(pybullet.getVisualShapeData, self._table_id)
+        for shape, data in enumerate(colours):
+            self._call(pybullet.changeVisualShape, self._table_id, -1, shapeIndex=shape, rgbaColor=[*data[7][:3], 0.0])
+        try:  # an invisible (alpha 0) shape is not rasterised at all
+            objects = self._camera_image(camera, view_matrix, projection_matrix)
+        finally:
+            for shape, data in enumerate(colours):
+                self._call(pybullet.changeVisualShape, self._table_id, -1, shapeIndex=shape, rgbaColor=list(data[7]))
+        nearer = objects[1] < table[1]
+        rgba = np.where(nearer[..., None], objects[0], table[0])
+        buffer = np.where(nearer, objects[1], table[1])
+        segmentation = np.where(nearer, objects[2], table[2])
+        return self._rendering(camera, camera_to_base, rgba, buffer, segmentation, self._bodies)
+
+    def _table_view(self, camera: CameraSpec, view_matrix, projection_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if camera not in self._table_views:
+            if self._table_only is None:
+                self._table_only = PybulletClient()
+                table_id = load_table(self._table_only._client)
+                assert table_id == self._table_id  # the segmentation's ids are the scene's
+            self._table_views[camera] = self._camera_image(camera, view_matrix, projection_matrix, self._table_only)
+        return self._table_views[camera]
 
     def close(self) -> None:
         if self._empty_table is not None:
             self._empty_table.close()
+        if self._table_only is not None:
+            self._table_only.close()
         super().close()
 
     def _sensor_rng(self) -> np.random.Generator:
@@ -592,7 +623,13 @@ class TabletopScene(PybulletClient):
 
     def _render_through(self, camera: CameraSpec, view_matrix, projection_matrix, camera_to_base: np.ndarray,
                         bodies: list[_Body]) -> Rendering:
-        _, _, rgba, depth_buffer, segmentation = self._call(
+        rgba, buffer, segmentation = self._camera_image(camera, view_matrix, projection_matrix)
+        return self._rendering(camera, camera_to_base, rgba, buffer, segmentation, bodies)
+
+    def _camera_image(self, camera: CameraSpec, view_matrix, projection_matrix,
+                      client: PybulletClient | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """TinyRenderer's RGBA, depth buffer and body ids (-1: nothing) of a camera, each (H, W[, 4])."""
+        _, _, rgba, depth_buffer, segmentation = (client or self)._call(
             pybullet.getCameraImage,
             camera.width,
             camera.height,
@@ -601,13 +638,16 @@ class TabletopScene(PybulletClient):
             renderer=pybullet.ER_TINY_RENDERER,
         )
         shape = (camera.height, camera.width)
-        color = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[:, :, :3].copy()
-        buffer = np.asarray(depth_buffer, dtype=np.float64).reshape(shape)
+        return (np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4), np.asarray(depth_buffer, dtype=np.float64).reshape(shape),
+                np.asarray(segmentation, dtype=np.int64).reshape(shape))
+
+    def _rendering(self, camera: CameraSpec, camera_to_base: np.ndarray, rgba: np.ndarray, buffer: np.ndarray,
+                   segmentation: np.ndarray, bodies: list[_Body]) -> Rendering:
+        color = rgba[:, :, :3].copy()
         near, far = camera.near, camera.far
         depth = far * near / (far - (far - near) * buffer)
         depth[buffer >= 1.0] = 0.0  # the far plane: nothing there
         # Map body ids (-1 = nothing) to indices into ``bodies`` with a lookup table.
-        segmentation = np.asarray(segmentation, dtype=np.int64).reshape(shape)
         lookup = np.full(max([self._table_id, *(body.body_id for body in bodies)]) + 2, -1, dtype=np.int32)
         lookup[[body.body_id + 1 for body in bodies]] = np.arange(len(bodies), dtype=np.int32)
         labels = lookup[segmentation + 1]
