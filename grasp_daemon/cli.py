@@ -76,6 +76,18 @@ def cell_error_from(calibration_error: str | None, intrinsics_error: float | Non
         raise click.UsageError(str(exc)) from None
 
 
+# The names of grasp_daemon.sim.sensors.SENSORS (that package needs pybullet; the CLI loads without it).
+SENSOR_NAMES = ("ideal", "kinect", "stereo")
+
+
+def sensor_option(command):
+    """``--sensor NAME``: every frame the command renders goes through that depth sensor model."""
+    return click.option(
+        "--sensor", "sensor_name", default="ideal", show_default=True, type=click.Choice(SENSOR_NAMES),
+        help="depth sensor model of the simulated camera (docs/sensors.md): ideal is PyBullet's exact depth; "
+             "kinect and stereo are noisy with invalid pixels, their noise seeded per scene and frame")(command)
+
+
 class _Group(click.Group):
     """Turns the errors a user can act on into one-line messages instead of tracebacks."""
 
@@ -174,9 +186,11 @@ def plugins() -> None:
               help="with --clear: seconds to wait for a frame's execution before deciding the executor has nothing left "
               "to try (carrying to a bin takes longer than a lift)")
 @cell_error_options
+@sensor_option
 @needs_simulator
 def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scenario, seed, width, height, rate_hz, frames,
-               background_frames, depth_encoding, clear, execution_timeout_s, calibration_error, intrinsics_error) -> None:
+               background_frames, depth_encoding, clear, execution_timeout_s, calibration_error, intrinsics_error,
+               sensor_name) -> None:
     """Publish RGB-D frames of a simulated tabletop (PyBullet TinyRenderer)."""
     from grasp_daemon.sim.camera import run_sim_camera
     from grasp_daemon.sim.scenarios import scenario_scene_spec
@@ -205,6 +219,7 @@ def sim_camera(config_path, connect, listen, key, object_spec, num_objects, scen
         execution_timeout_s=execution_timeout_s,
         progress=sys.stderr.isatty(),
         cell_error=cell_error,
+        sensor=sensor_name,
     )
     click.echo(summary, err=True)
 
@@ -332,8 +347,10 @@ def snapshot(config_path, connect, listen, out, timeout, include_background) -> 
 @click.option("--scenario", default=None,
               help="a benchmark scenario preset for the table (instead of --num-objects) [sorting config: sorting]")
 @cell_error_options
+@sensor_option
 @needs_simulator
-def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario, calibration_error, intrinsics_error) -> None:
+def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario, calibration_error, intrinsics_error,
+         sensor_name) -> None:
     """Clear a simulated table: daemon, simulated camera and gripper, printing every pose and attempt.
 
     With a config whose pybullet executor has bins (config/sorting.yaml) it sorts a mixed table of
@@ -347,7 +364,7 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario
     ok = run_demo(Path(config_path), frames=frames, num_objects=num_objects,
                   object_spec=object_spec or (SORTING_OBJECTS if sorting else "random:0-399"),
                   seed=seed, executor=executor, scenario=scenario or ("sorting" if sorting else None),
-                  cell_error=cell_error, **size)
+                  cell_error=cell_error, sensor=sensor_name, **size)
     sys.exit(0 if ok else 1)
 
 
@@ -380,10 +397,11 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario
 @click.option("--plugin", "plugin_modules", multiple=True,
               help="import this module as a stage plugin too (a detector of your own; repeatable, workers import it by name)")
 @cell_error_options
+@sensor_option
 @needs_simulator
 def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts,
               width, height, workers, fill_graspable, cache_dir, json_out, markdown_out, docs_out, plugin_modules,
-              calibration_error, intrinsics_error) -> None:
+              calibration_error, intrinsics_error, sensor_name) -> None:
     """Clear simulated tables with the real pipeline and the PyBullet gripper; report per-object rates and latency."""
     from grasp_daemon.sim.benchmark import (
         Benchmark, comparison_markdown, format_table, graspable_ceiling, replace_docs_section, with_ceiling, write_reports,
@@ -402,7 +420,8 @@ def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, 
         runners = {
             (scenario, name): Benchmark(base.model_copy(update={"detector": name}), object_spec, scenes, objects_per_scene, seed,
                                         max_attempts, width, height, source=config_path or "<defaults>",
-                                        scenario=scenario, workers=workers, plugins=plugin_modules, cell_error=cell_error)
+                                        scenario=scenario, workers=workers, plugins=plugin_modules, cell_error=cell_error,
+                                        sensor=sensor_name)
             for scenario in scenario_names for name in names
         }
         ceilings = {
@@ -455,10 +474,11 @@ def dataset() -> None:
               help="share of grasps approaching straight down [default: the sampling's, 0.5]; 1 for rectangle "
                    "training data (only near-vertical grasps get a rectangle)")
 @cell_error_options
+@sensor_option
 @allow_held_out_option
 @needs_simulator
 def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene, grasps_per_object, width, height,
-                     overwrite, top_down_share, allow_held_out, calibration_error, intrinsics_error) -> None:
+                     overwrite, top_down_share, allow_held_out, calibration_error, intrinsics_error, sensor_name) -> None:
     """Sample grasps on simulated scenes, execute each in PyBullet, write Cornell-format and 6-DoF labels."""
     from pydantic import ValidationError
 
@@ -470,7 +490,7 @@ def dataset_generate(object_spec, scenes, out, workers, seed, objects_per_scene,
         sampling = SamplingParams() if top_down_share is None else SamplingParams(top_down_share=top_down_share)
         spec = DatasetSpec(objects=object_spec, scenes=scenes, seed=seed, objects_per_scene=objects_per_scene,
                            grasps_per_object=grasps_per_object, width=width, height=height, sampling=sampling,
-                           cell_error=cell_error)
+                           cell_error=cell_error, sensor=sensor_name)
         report = generate(spec, out, workers=workers, progress=True, overwrite=overwrite)
     except ValidationError as exc:
         raise click.ClickException("; ".join(error["msg"] for error in exc.errors())) from None

@@ -10,7 +10,10 @@ next scene: a lifted object is carried away, pushed or toppled ones stay where
 they came to rest, and ones knocked off the table are gone (and counted so).
 With a cell error (``--calibration-error``, ``--intrinsics-error``) the frames tell
 the daemon a camera calibration off from the one the scene is rendered and executed
-in (:mod:`grasp_daemon.sim.cell_error`).
+in (:mod:`grasp_daemon.sim.cell_error`).  With ``--sensor`` every frame goes through a depth
+sensor model (:mod:`grasp_daemon.sim.sensors`, noise seeded by the scene seed and frame id) that
+sees the true scene; the cell error then changes only what the frame tells.  The ``graspable``
+ceiling is physics and does not depend on either.
 
 Only after execution does the judge look at the ground truth, to book the attempt:
 the object most pixels of the pose's segment show, when it shows an object in at
@@ -57,6 +60,7 @@ from grasp_daemon.sim.cell_error import CellError, as_told
 from grasp_daemon.sim.classes import object_class
 from grasp_daemon.sim.scenarios import SCENARIOS, scenario_scene_spec
 from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, parse_object_spec
+from grasp_daemon.sim.sensors import DEFAULT_SENSOR, SENSORS, command_sensor, frame_rng
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, SceneObject, StageLatency
 
 LATENCY_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor", "total")
@@ -155,6 +159,7 @@ class BenchmarkReport(BaseModel):
     ceiling_search: dict[int, dict[str, bool]] | None = None  # scene seed -> object -> the search lifted it
     placed: list[ObjectOutcome] = []  # every object placed, for joining runs (with_ceiling, paired comparisons)
     calibration_error: CellError | None = None  # the told camera calibration's error; None: told the truth
+    sensor: str = DEFAULT_SENSOR  # the depth sensor model the frames went through (grasp_daemon.sim.sensors)
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -215,6 +220,7 @@ class SceneJob:
     scene_seed: int
     plugins: tuple[str, ...] = ()  # modules of extra stage plugins (importable by name in the worker)
     cell_error: CellError | None = None  # the frames tell the daemon a calibration this far off; None: the truth
+    sensor: str = DEFAULT_SENSOR  # the depth sensor model every frame goes through
 
 
 _RESOLVED: dict[tuple[str, str, tuple[str, ...]], object] = {}  # per process: config -> resolved config
@@ -315,15 +321,17 @@ def _clear(scene: TabletopScene, pipeline: Pipeline, job: SceneJob, outcome: Sce
     budget = job.max_attempts * len(objects)
     attempts = 0
     frame_id = 0
-    background = decode_frame(frame_payload(as_told(scene.render_background(), job.cell_error, job.scene_seed),
-                                            frame_id, time.time_ns(), "16UC1", True, None))
+    sensor = command_sensor(job.sensor, job.width, job.height)
+    background = decode_frame(frame_payload(
+        as_told(scene.render_background(sensor, frame_rng(job.scene_seed, frame_id)), job.cell_error, job.scene_seed),
+        frame_id, time.time_ns(), "16UC1", True, None))
     pipeline.perceive(background)
     while scene.object_names:
         if attempts >= budget:
             outcome.gave_up = "attempts used up"
             break
         frame_id += 1
-        rendering = scene.render()
+        rendering = scene.render(sensor, frame_rng(job.scene_seed, frame_id))  # labels: the truth of its pixels
         description = scene.scene_description()
         # The daemon is told the cell's calibration; the executor works in the true world (the description).
         frame = decode_frame(frame_payload(as_told(rendering, job.cell_error, job.scene_seed), frame_id, time.time_ns(),
@@ -383,11 +391,14 @@ class Benchmark:
     def __init__(self, config: DaemonConfig, object_spec: str, scenes: int = DEFAULT_SCENES,
                  objects_per_scene: int | None = None, seed: int = 0, max_attempts: int = 3, width: int = 320,
                  height: int = 240, source: str = "<benchmark>", *, scenario: str = "sparse", workers: int = 1,
-                 plugins: tuple[str, ...] = (), cell_error: CellError | None = None):
+                 plugins: tuple[str, ...] = (), cell_error: CellError | None = None, sensor: str = DEFAULT_SENSOR):
         """``objects_per_scene=None`` keeps the scenario's count; ``plugins`` names modules of extra stage
         plugins (a detector of one's own, not installed as a package); ``cell_error``: the frames tell the
-        daemon a camera calibration this far off, drawn per scene (:mod:`grasp_daemon.sim.cell_error`)."""
+        daemon a camera calibration this far off, drawn per scene (:mod:`grasp_daemon.sim.cell_error`);
+        ``sensor``: the depth sensor model the frames go through (:mod:`grasp_daemon.sim.sensors`)."""
         parse_object_spec(object_spec)  # refuse a bad SPEC before any work
+        if sensor not in SENSORS:
+            raise ValueError(f"unknown sensor {sensor!r}: choose from {', '.join(SENSORS)}")
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}: choose from {', '.join(SCENARIOS)}")
         self.config = config
@@ -403,11 +414,13 @@ class Benchmark:
         self.width, self.height = width, height
         self.workers = workers
         self.cell_error = cell_error
+        self.sensor = sensor
 
     def jobs(self) -> list[SceneJob]:
         return [
             SceneJob(self.config.model_dump_json(), self.source, self.scenario, self.object_spec, self.objects_per_scene,
-                     self.max_attempts, self.width, self.height, scene_seed, self.plugins, self.cell_error)
+                     self.max_attempts, self.width, self.height, scene_seed, self.plugins, self.cell_error,
+                     self.sensor)
             for scene_seed in scene_seeds(self.seed, self.scenes)
         ]
 
@@ -481,6 +494,7 @@ class Benchmark:
             placed=placed,
             failed_scenes={outcome.scene_seed: outcome.error for outcome in outcomes if outcome.error},
             calibration_error=self.cell_error,
+            sensor=self.sensor,
             **sorting,
         )
 
@@ -576,8 +590,8 @@ def _figures(placed: list[ObjectOutcome], union: dict[int, dict[str, bool]] | No
 def with_ceiling(reports: list[BenchmarkReport]) -> list[BenchmarkReport]:
     """The reports with one ceiling per set of scenes (scenario, objects, scenes, seed): every search's
     verdict (a wider grasp filter searches more approaches) or any report's lift at the first attempt as placed.
-    Reports without a search keep their figures.  The calibration error is not part of the key: what can be
-    lifted is physics, the same scenes whatever the daemon was told."""
+    Reports without a search keep their figures.  Neither the calibration error nor the sensor is part of the
+    key: what can be lifted is physics, the same scenes whatever the daemon saw or was told."""
     groups: dict[tuple, list[BenchmarkReport]] = defaultdict(list)
     for report in reports:
         groups[(report.scenario, report.objects, report.scenes, report.seed, report.objects_per_scene)].append(report)
@@ -679,15 +693,19 @@ def _interval(ci: tuple[float, float] | None) -> str:
 
 
 def policy_name(report: BenchmarkReport) -> str:
-    """The report's policy for tables: the detector, with the cell error it was told through when set."""
+    """The report's policy for tables: the detector, with the sensor it saw through and the cell error it
+    was told through when they are not the ideal camera and the truth."""
     error = report.calibration_error
-    return f"`{report.detector}`" + ("" if error is None else f" ({error.label})")
+    seen = [] if report.sensor == DEFAULT_SENSOR else [f"{report.sensor} sensor"]
+    told = [] if error is None else [error.label]
+    return f"`{report.detector}`" + (f" ({'; '.join(seen + told)})" if seen or told else "")
 
 
 def format_table(report: BenchmarkReport) -> str:
     rows = [
         ("detector", report.detector),
         ("scenario", report.scenario),
+        ("sensor", report.sensor),
         ("objects", f"{report.objects} ({report.scenes} scenes, {report.objects_total} objects, seed {report.seed})"),
         ("first-attempt success", f"{report.first_attempt_success_rate:.1%}{_interval(report.first_attempt_ci95)} of objects placed"),
         ("lifted per object", f"{report.lifted_per_object:.1%}{_interval(report.lifted_per_object_ci95)}"),
@@ -701,7 +719,7 @@ def format_table(report: BenchmarkReport) -> str:
         ("failures", ", ".join(f"{k} {v}" for k, v in report.failures.items() if v) or "none"),
     ]
     if report.calibration_error is not None:
-        rows.insert(2, ("calibration error", f"{report.calibration_error.label} (told vs true, direction drawn per scene)"))
+        rows.insert(3, ("calibration error", f"{report.calibration_error.label} (told vs true, direction drawn per scene)"))
     if report.failed_scenes:
         rows.append(("scenes that failed", f"{len(report.failed_scenes)} of {report.scenes}, their objects not lifted: "
                      + "; ".join(f"seed {seed}: {error}" for seed, error in report.failed_scenes.items())))

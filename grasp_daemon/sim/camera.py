@@ -26,6 +26,7 @@ from grasp_daemon.config import ZenohSettings
 from grasp_daemon.protocol import encode_frame
 from grasp_daemon.sim.cell_error import CellError, as_told
 from grasp_daemon.sim.scene import Rendering, SceneSpec, TabletopScene
+from grasp_daemon.sim.sensors import DEFAULT_SENSOR, command_sensor, frame_rng
 from grasp_daemon.transport import close_after_sending, declare_frame_publisher, open_session, wait_for_subscriber
 from grasp_daemon.types import DEPTH_DTYPES, DepthEncoding, ExecutionResult, FrameHeader, GraspMessage, SceneDescription
 
@@ -162,6 +163,7 @@ def run_sim_camera(
     stop_event: threading.Event | None = None,
     wait_for_subscriber_s: float = 5.0,
     cell_error: CellError | None = None,
+    sensor: str = DEFAULT_SENSOR,
 ) -> SimCameraSummary:
     """Publish ``background_frames`` empty-table frames, then ``frames`` scene frames (None: until
     ``stop_event`` is set or Ctrl-C), at ``rate_hz``.  Frame ids count from 0 across both.
@@ -176,7 +178,12 @@ def run_sim_camera(
 
     With ``cell_error`` the headers carry a camera calibration that far off the one the scene is
     rendered with (drawn from the scene seed; :mod:`grasp_daemon.sim.cell_error`).
+
+    ``sensor`` names the depth sensor model every frame goes through (:mod:`grasp_daemon.sim.sensors`),
+    its noise drawn from the scene seed and the frame id; it sees the true scene, the header then
+    carries the cell error's calibration.
     """
+    sensed_through = command_sensor(sensor, spec.camera.width, spec.camera.height)
     if rate_hz <= 0:
         raise ValueError(f"rate_hz must be positive, got {rate_hz}")
     stop_event = stop_event or threading.Event()
@@ -218,7 +225,9 @@ def run_sim_camera(
                     log.info("sim-camera: the table is clear")
                     break
                 stamp_ns = time.time_ns()
-                rendering = as_told(scene.render_background() if background else scene.render(), cell_error, spec.seed)
+                noise = frame_rng(spec.seed, published)
+                sensed = scene.render_background(sensed_through, noise) if background else scene.render(sensed_through, noise)
+                rendering = as_told(sensed, cell_error, spec.seed)
                 description = None if background else scene.scene_description()
                 payload = frame_payload(rendering, published, stamp_ns, depth_encoding, background, description)
                 publisher.put(payload)

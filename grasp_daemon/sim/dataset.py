@@ -40,6 +40,10 @@ dataset records of the camera is as a miscalibrated cell would have it: the clou
 candidates sampled on them, the rectangles and the written calibration use the told
 ``camera_to_base`` and intrinsics; the grasps are executed in the true world.
 
+With a sensor (``spec.sensor``, :mod:`grasp_daemon.sim.sensors`) the colour, depth and background
+are what that depth sensor model measures of the true scene (noise seeded by the scene seed), and
+the clouds, candidates and rectangles come from that depth; ``dataset.json`` names the sensor.
+
 Scenes run in parallel worker processes (spawned; each takes whole scenes
 with its own PyBullet DIRECT clients).  A scene's seed comes from
 :func:`~grasp_daemon.sim.benchmark.scene_seeds`, files are numbered by scene index,
@@ -71,6 +75,7 @@ from grasp_daemon.perception.camera import backproject, project
 from grasp_daemon.sim.benchmark import scene_seeds
 from grasp_daemon.sim.cell_error import CellError, as_told
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, parse_object_spec
+from grasp_daemon.sim.sensors import DEFAULT_SENSOR, command_sensor, frame_rng, sensor_spec
 from grasp_daemon.types import ExecutionReason, SceneDescription, SceneObject
 
 log = logging.getLogger(__name__)
@@ -147,10 +152,12 @@ class DatasetSpec(_Model):
     height: int = Field(default=480, ge=16, le=4096)
     sampling: SamplingParams = SamplingParams()
     cell_error: CellError | None = None  # the recorded calibration is this far off the true one; None: the truth
+    sensor: str = DEFAULT_SENSOR  # the depth sensor model the images are seen through (grasp_daemon.sim.sensors)
 
     @model_validator(mode="after")
     def _check_objects(self) -> "DatasetSpec":
         parse_object_spec(self.objects)  # a bad SPEC fails before any work
+        sensor_spec(self.sensor)  # so does an unknown sensor
         return self
 
     def command(self, out: Path) -> str | None:
@@ -164,6 +171,7 @@ class DatasetSpec(_Model):
             "--grasps-per-object", str(self.grasps_per_object), "--width", str(self.width), "--height", str(self.height),
             "--top-down-share", str(self.sampling.top_down_share),
             *(self.cell_error.options() if self.cell_error is not None else []),
+            *(["--sensor", self.sensor] if self.sensor != DEFAULT_SENSOR else []),
         ])
 
 
@@ -353,9 +361,10 @@ def generate_scene(number: int, scene_seed: int, spec: DatasetSpec, out: Path) -
     scene_spec = SceneSpec.from_object_spec(
         spec.objects, spec.objects_per_scene, scene_seed, camera=CameraSpec(width=spec.width, height=spec.height)
     )
+    sensor = command_sensor(spec.sensor, spec.width, spec.height)
     with TabletopScene(scene_spec) as scene:
-        background = scene.render_background()
-        rendering = scene.render()
+        background = scene.render_background(sensor, frame_rng(scene_seed, 0))
+        rendering = scene.render(sensor, frame_rng(scene_seed, 1))
         description = scene.scene_description()
     if tuple(obj.name for obj in description.objects) != rendering.object_names:
         raise RuntimeError(f"scene {number}: rendering and description list different objects")

@@ -55,11 +55,13 @@ def sorts_into_bins(config) -> bool:
 
 
 def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str, seed: int, executor: str,
-             scenario: str | None = None, width: int = 320, height: int = 240, cell_error: CellError | None = None) -> bool:
+             scenario: str | None = None, width: int = 320, height: int = 240, cell_error: CellError | None = None,
+             sensor: str = "ideal") -> bool:
     """Returns True when frames were processed and poses published.  With an executor that
     moves things (``pybullet``) the camera clears the table: each frame shows the world as the
     last grasp left it (lifted objects gone, pushed or toppled ones where they came to rest).
-    ``cell_error``: the camera tells the daemon a calibration this far off (:mod:`grasp_daemon.sim.cell_error`)."""
+    ``cell_error``: the camera tells the daemon a calibration this far off (:mod:`grasp_daemon.sim.cell_error`);
+    ``sensor``: the camera's depth sensor model (:mod:`grasp_daemon.sim.sensors`)."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     config = load_config(config_path)
     config = config.model_copy(update={
@@ -111,6 +113,7 @@ def run_demo(config_path: Path, frames: int, num_objects: int, object_spec: str,
     ]
     camera += ["--num-objects", str(num_objects)] if scenario is None else ["--scenario", scenario]
     camera += cell_error.options() if cell_error is not None else []
+    camera += ["--sensor", sensor]
     if clear:
         # A grasp carried to a bin takes several simulated seconds more than a lift.
         camera += ["--clear", "--execution-timeout", "20" if sorts_into_bins(config) else "3"]
