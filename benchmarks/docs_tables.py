@@ -287,6 +287,15 @@ def grasp_cost(f: Figures) -> str:
                   f"({f['grasps_per_cpu_s']:.0f} a CPU-second)", "n", "median", "mean", "p95", "max"], rows)
 
 
+def sensor_cost(runs: Runs) -> str:
+    """benchmarks/sensor_cost.py per sensor model: one core's CPU per frame, split into renders and the model."""
+    rows = [[f"`{f['sensor']}`", f"{f['width']}×{f['height']}", bold(ms(f["frame_cpu_ms"], 0)),
+             f"{f['renders']} × {ms(f['render_cpu_ms'], 0)}", ms(f["model_cpu_ms"], 0)] for f in runs.values()]
+    frames = {f["frames"] for f in runs.values()}
+    return table(["sensor model (docs/sensors.md)", "frame", f"CPU per frame (median of {', '.join(map(str, sorted(frames)))})", "PyBullet renders",
+                  "the model's own work"], rows)
+
+
 def dataset_speed(f: Figures) -> str:
     """``grasp-daemon dataset generate`` prints these (no JSON writer): figures by hand."""
     return table([f"`dataset generate`, {f['scenes']} scenes of one object, {f['grasps_per_object']} grasps each, "
@@ -475,6 +484,7 @@ SECTIONS: dict[str, Section] = {
     "daemon-throughput": Section(single(daemon_throughput)),
     "frame-memory": Section(frame_memory, ("640x480", "1920x1080", "4096x4096")),
     "grasp-cost": Section(single(grasp_cost)),
+    "sensor-cost": Section(sensor_cost, ("stereo",)),
     "dataset-speed": Section(single(dataset_speed)),
     "gate-fuzz": Section(gate_fuzz, ("seed0", "seed1")),
     "soak": Section(soak, ("fuzz-seed0", "fuzz-seed1", "soak", "faults")),
