@@ -10,7 +10,7 @@ import pytest
 
 from grasp_daemon.config import ConfigError, load_config
 from grasp_daemon.grasping.ranking import rank_robustly
-from grasp_daemon.grasping.robustness import RobustnessSettings, uncertainty_slack
+from grasp_daemon.grasping.robustness import RobustnessSettings
 from grasp_daemon.types import DetectionInput, GraspPose, GripperLimits, PoseUncertainty
 from synthetic import Box, segment_scene
 
@@ -76,14 +76,6 @@ def test_openings_grow_by_the_uncertainty_at_the_grasps_distance_from_the_camera
     assert grown.width == pytest.approx(0.045 + 2 * slack, abs=1e-9)
     (capped,), _ = ranked(scene, [lone.model_copy(update={"width": 0.075})], QUICK_CALIBRATION)
     assert capped.width == 0.08  # never past the gripper's opening
-
-
-def test_detectors_keep_the_slack_between_the_fingertips_and_the_table(scene):
-    frame, foreground, segmentation = scene
-    exact = DetectionInput(frame, foreground, segmentation, GripperLimits())
-    doubtful = DetectionInput(frame, foreground, segmentation, GripperLimits(pose_uncertainty=QUICK_CALIBRATION))
-    assert uncertainty_slack(exact) == 0.0
-    assert uncertainty_slack(doubtful) == pytest.approx(0.005 + math.radians(1.0) * 0.72, abs=0.001)
 
 
 def test_ranking_off_publishes_the_detectors_poses_unchanged(scene):

@@ -29,7 +29,8 @@ def rank_robustly(poses: list[GraspPose], inputs: DetectionInput, settings: Robu
             ranked.append(pose)
             continue
         distance = float(np.linalg.norm(np.asarray(pose.position) - camera))
-        width = widened(pose.width, gripper.clearance_for(distance), gripper.max_opening)
+        width = widened(pose.width, gripper.clearance_for(distance), gripper.max_opening) if settings.widen_openings \
+            else pose.width
         features = grip_features(pose, width, segment.points, segmentation.scene.points, segmentation.table,
                                  camera, rotations, translations)
         quality = robust_quality(features)

@@ -41,7 +41,7 @@ from grasp_daemon.grasping.hand import (
     PALM_HALF_LENGTH_M,
     PALM_HALF_WIDTH_M,
 )
-from grasp_daemon.types import DetectionInput, GraspPose, PoseUncertainty, TablePlane
+from grasp_daemon.types import GraspPose, PoseUncertainty, TablePlane
 
 _MIN_CAUGHT_POINTS = 3
 
@@ -54,6 +54,8 @@ class RobustnessSettings(BaseModel):
     enabled: bool = Field(default=True, description="rank by robust quality (false: the detector's score alone)")
     samples: int = Field(default=12, ge=1, le=256, description="pose perturbations per grasp")
     weight: float = Field(default=1.0, ge=0, le=10, description="published score = score × quality ** weight")
+    widen_openings: bool = Field(
+        default=True, description="open each grasp wider by the pose uncertainty on each side (at most max_opening)")
 
 
 @dataclass(frozen=True)
@@ -138,16 +140,3 @@ def _fingertips_above(table: TablePlane, positions: np.ndarray, hand_axes: np.nd
     world = positions[:, None, :] + np.einsum("ci,kij->kcj", corners, hand_axes)
     return (world @ table.normal + table.offset > 0).all(axis=1)
 
-
-def uncertainty_slack(inputs: DetectionInput) -> float:
-    """How far this frame's grasps may be from where they were seen (``GripperLimits.clearance_for``
-    at the objects' median distance from the camera), m: the clearance a detector adds between the
-    fingertips and the table.  0 in a cell that knows its calibration exactly."""
-    uncertainty = inputs.gripper.pose_uncertainty
-    if uncertainty.translation_m == 0 and uncertainty.rotation_deg == 0:
-        return 0.0
-    centres = [segment.centroid for segment in inputs.segments if len(segment.points)]
-    if not centres:
-        return inputs.gripper.clearance_for(0.0)
-    camera = inputs.frame.camera_to_base[:3, 3]
-    return inputs.gripper.clearance_for(float(np.median(np.linalg.norm(np.array(centres) - camera, axis=1))))

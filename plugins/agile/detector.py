@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from grasp_daemon.grasping.robustness import uncertainty_slack
 from grasp_daemon.types import DetectionInput, GraspPose
 from grasp_daemon.stages import Detector
 
@@ -40,18 +39,9 @@ class AgileDetector(Detector):
         """Every collision-free hand hypothesis of the frame."""
         return self._search(inputs)[0]
 
-    def params_for(self, inputs: DetectionInput) -> AgileParams:
-        """The parameters for this frame: the fingertips kept the cell's pose uncertainty farther from
-        the table plane (a hand that is off sideways is the robust ranking's to judge: it widens the
-        opening and checks perturbed hands against the points)."""
-        slack = uncertainty_slack(inputs)
-        if slack == 0:
-            return self.params
-        return self.params.model_copy(update={"table_clearance": self.params.table_clearance + slack})
-
     def _search(self, inputs: DetectionInput) -> tuple[list[Hand], np.ndarray]:
         """The hands and the collision cloud they were checked against."""
-        params = self.params_for(inputs)
+        params = self.params
         camera = inputs.frame.camera_to_base[:3, 3]
         # Seeded by the frame id: the same frame gives the same grasps.
         rng = np.random.default_rng(inputs.frame.header.frame_id)
@@ -113,7 +103,7 @@ class AgileDetector(Detector):
         return hands, counts, members.sum(axis=1)
 
     def detect(self, inputs: DetectionInput) -> list[GraspPose]:
-        params = self.params_for(inputs)
+        params = self.params
         hands, cloud = self._search(inputs)
         if not hands:
             return []

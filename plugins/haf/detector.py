@@ -8,13 +8,11 @@ All segments' candidates go through the classifier in one call.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from pydantic import Field
 
-from grasp_daemon.grasping.robustness import uncertainty_slack
 from grasp_daemon.stages import Detector, StageParams
 from grasp_daemon.types import DetectionInput, GraspPose
 from grasp_daemon_plugins.haf.grid import grid_cloud, tilted_approaches
@@ -55,11 +53,8 @@ class HafDetector(Detector):
     def detect(self, inputs: DetectionInput) -> list[GraspPose]:
         segmentation = inputs.segmentation
         surroundings = grid_cloud(segmentation, self.params.cell)
-        # The cell's pose uncertainty keeps the fingertips that much farther from the table.
-        search_params = replace(self.search_params,
-                                table_clearance=self.search_params.table_clearance + uncertainty_slack(inputs))
         searches = [
-            SegmentSearch(segment, surroundings, segmentation.table, self.approaches, search_params)
+            SegmentSearch(segment, surroundings, segmentation.table, self.approaches, self.search_params)
             for segment in inputs.segments if len(segment.points) >= MIN_SEGMENT_POINTS
         ]
         found = [search.candidates(inputs.gripper) for search in searches]

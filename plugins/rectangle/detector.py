@@ -12,7 +12,6 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from grasp_daemon.geometry import DOWN, cross, transform_points, unit
-from grasp_daemon.grasping.robustness import uncertainty_slack
 from grasp_daemon.hookspecs import hookimpl
 from grasp_daemon.perception.camera import camera_points, points_image
 from grasp_daemon.stages import Detector, StageParams, StageSpec
@@ -409,8 +408,7 @@ class RectangleDetector(Detector):
             palm_limit = FINGER_LENGTH_M - PALM_CLEARANCE_M - (object_height - top_height)
             descend = max(descend, min(depth_below_widest(segment.points, surface, closing_unit,
                                                            self.params.finger_band_m), palm_limit))
-        # The cell's pose uncertainty keeps the fingertips that much farther from the table.
-        descend = max(0.0, min(descend, top_height - self.params.table_clearance - uncertainty_slack(inputs)))
+        descend = max(0.0, min(descend, top_height - self.params.table_clearance))
         points = np.concatenate([segment.points, walls]) if len(walls) else segment.points
         fit = self._fit(surface + approach * descend, points, approach, closing_unit, opening, inputs, scene_points)
         if fit is None:
