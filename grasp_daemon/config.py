@@ -20,6 +20,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grasp_daemon.grasp_filter import GraspFilterConfig
+from grasp_daemon.perception.depth_filter import DepthFilterSettings
 from grasp_daemon.install.extras import missing_extra_message
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
@@ -255,6 +256,10 @@ class DaemonConfig(_Section):
         default=30.0, gt=0, le=3600, description="an executor call longer than this is a stage_timeout"
     )
     min_valid_depth: float = Field(default=DEFAULT_MIN_VALID_DEPTH, ge=0, le=1)
+    depth_filter: DepthFilterSettings = Field(
+        default=DepthFilterSettings(), description="depth pre-processing before the background stage "
+        "(docs/perception/depth_filter.md); off by default"
+    )
     max_frame_pixels: int = Field(
         default=DEFAULT_MAX_FRAME_PIXELS, ge=1, le=8192 * 8192, description="larger frames are refused as bad_frame"
     )

@@ -1,4 +1,5 @@
-"""One frame through the stages: background → segmentation → classifier → detector → safety gate → executor.
+"""One frame through the stages: (depth filter →) background → segmentation → classifier → detector → safety
+gate → executor.
 
 The safety gate (grasp_daemon/safety.py, which applies the grasp filter) is the last step before
 publishing and runs again on whatever is handed to the executor, so no pose reaches either unchecked.
@@ -11,6 +12,7 @@ import time
 from dataclasses import dataclass, replace
 
 from grasp_daemon.config import ResolvedConfig
+from grasp_daemon.perception.depth_filter import DepthFilterChain
 from grasp_daemon.safety import SafetyGate
 from grasp_daemon.stages import (
     BackgroundModel,
@@ -20,9 +22,9 @@ from grasp_daemon.stages import (
     Executor,
     Segmenter,
 )
-from grasp_daemon.types import DetectionInput, Frame, GraspMessage, GraspPose, PipelineResult, SegmentClass
+from grasp_daemon.types import DetectionInput, ForegroundMask, Frame, GraspMessage, GraspPose, PipelineResult, SegmentClass
 
-TIMED_STAGES = ("background", "segmentation", "classifier", "detector", "filter", "executor")
+TIMED_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "filter", "executor")
 
 
 class StageFailure(Exception):
@@ -45,6 +47,9 @@ class Pipeline:
     detector: Detector
     executor: Executor
     classifier: Classifier | None = None  # None: no labels (as ``classifier: none``)
+    # None: depth_filter off.  Keeps the temporal filter's history of this camera's stream
+    # (a reload builds a new pipeline, and so starts the history afresh).
+    depth_filter: DepthFilterChain | None = None
 
     @classmethod
     def build(cls, resolved: ResolvedConfig) -> "Pipeline":
@@ -52,8 +57,9 @@ class Pipeline:
             kind: resolved.stages[kind].spec.factory(resolved.stage_params[kind])
             for kind in ("background", "segmentation", "classifier", "detector", "executor")
         }
+        settings = resolved.config.depth_filter
         return cls(resolved, built["background"], built["segmentation"], built["detector"], built["executor"],
-                   built["classifier"])
+                   built["classifier"], DepthFilterChain(settings) if settings.enabled else None)
 
     @property
     def gate(self) -> SafetyGate:
@@ -68,17 +74,22 @@ class Pipeline:
         self.executor.close()
 
     def perceive(self, frame: Frame) -> PipelineResult:
-        """Background, segmentation, detector and filter: the poses to publish, best first.
+        """Depth filter (when configured), background, segmentation, detector and filter: the poses to
+        publish, best first.
 
-        The stages see the frame without its ``scene`` (ground truth a detector must not read);
-        the result keeps the full frame for the executor.  Raises :class:`StageFailure`
+        The stages see the frame without its ``scene`` (ground truth a detector must not read) and
+        with the filtered depth; pixels the sensor did not measure are never foreground.  The
+        result keeps the full frame, as it arrived, for the executor.  Raises :class:`StageFailure`
         naming the stage that raised.
         """
         config = self.resolved.config
         latency: dict[str, float] = {}
         seen = without_ground_truth(frame)
+        if self.depth_filter is not None:
+            with _Timed("depth_filter", frame, latency):
+                seen = self.depth_filter.apply(seen)
         with _Timed("background", frame, latency):
-            foreground = self.background.apply(seen)
+            foreground = only_measured(self.background.apply(seen), seen)
         with _Timed("segmentation", frame, latency):
             segmentation = self.segmenter.segment(seen, foreground)
         with _Timed("classifier", frame, latency):
@@ -127,6 +138,14 @@ def with_classes(poses: list[GraspPose], classes: tuple[SegmentClass, ...] | lis
         if (label := by_segment.get(pose.segment_id)) is not None else pose
         for pose in poses
     ]
+
+
+def only_measured(foreground: ForegroundMask, frame: Frame) -> ForegroundMask:
+    """The foreground without the pixels the sensor did not measure in this frame (when the depth filter
+    says which: ``frame.measured``).  A filled hole is unknown, not an object: no segmenter may take it."""
+    if frame.measured is None:
+        return foreground
+    return replace(foreground, mask=foreground.mask & frame.measured)
 
 
 def without_ground_truth(frame: Frame) -> Frame:

@@ -163,6 +163,15 @@ class Frame:
     header: FrameHeader
     color: np.ndarray  # (H, W, 3) uint8, RGB
     depth: np.ndarray  # (H, W) float32, metres, 0 = missing
+    # (H, W) bool: the pixels whose depth the sensor measured in this frame.  None: every pixel
+    # with depth > 0 (a frame as decoded).  Set by the depth filter chain, whose hole filling
+    # and temporal persistence give depth to pixels that were not measured
+    # (grasp_daemon/perception/depth_filter.py).
+    measured: np.ndarray | None = None
+
+    def measured_mask(self) -> np.ndarray:
+        """(H, W) bool: ``measured``, or where depth > 0 when the frame has none."""
+        return self.depth > 0 if self.measured is None else self.measured
 
     @property
     def frame_id(self) -> int:

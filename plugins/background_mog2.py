@@ -77,7 +77,9 @@ class Mog2Background(BackgroundModel):
         learn = frame.header.background or self._frames_seen < self.params.learn_frames
         self._frames_seen += 1
         if learn:
-            self._learn(frame.color, depth)
+            # Filled holes (the depth filter's, when it says which pixels it measured) do not
+            # become background depth: only measurements do.
+            self._learn(frame.color, depth, None if frame.measured is None else frame.measured & (depth > 0))
             return ForegroundMask(mask=np.zeros(shape, dtype=bool), depth=depth, learned=True)
         if self._frames_learned == 0:
             return ForegroundMask(mask=np.ones(shape, dtype=bool), depth=depth, learned=False)
@@ -104,7 +106,7 @@ class Mog2Background(BackgroundModel):
         height, width = color.shape[:2]
         return cv2.resize(color, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
 
-    def _learn(self, color: np.ndarray, depth: np.ndarray) -> None:
+    def _learn(self, color: np.ndarray, depth: np.ndarray, valid: np.ndarray | None = None) -> None:
         self._frames_learned += 1
         # Same schedule for colour and depth: a plain mean over the first `history`
         # frames, then an exponential average that forgets older backgrounds.
@@ -112,7 +114,8 @@ class Mog2Background(BackgroundModel):
         if self._background_depth is None:
             self._background_depth = np.zeros_like(depth)
             self._depth_samples = np.zeros(depth.shape, dtype=np.int32)
-        valid = depth > 0
+        if valid is None:
+            valid = depth > 0
         self._depth_samples[valid] = np.minimum(self._depth_samples[valid] + 1, self.params.history)
         rate = 1.0 / self._depth_samples[valid]
         self._background_depth[valid] += rate * (depth[valid] - self._background_depth[valid])
