@@ -48,6 +48,12 @@ def test_default_config_selects_the_builtin_stages(registry):
         (lambda c: c["params"].update(detectors={}), "params", "unknown stage kind 'detectors'"),
         (lambda c: c["params"]["detector"].update(nosuch={}), "params.detector.nosuch", "no detector plugin named"),
         (lambda c: c["zenoh"].update(mode="satellite"), "zenoh.mode", "Input should be 'peer', 'client' or 'router' (got 'satellite')"),
+        (lambda c: c.update(depth_filter={"spatial": {"alpah": 0.5}}), "depth_filter.spatial.alpah", "unknown field"),
+        (lambda c: c.update(depth_filter={"spatial": {"alpha": 0}}), "depth_filter.spatial.alpha", "greater than 0 (got 0)"),
+        (lambda c: c.update(depth_filter={"temporal": {"persistence_valid": 5, "persistence_frames": 4}}), "depth_filter.temporal",
+         "persistence_valid (5) must be at most persistence_frames (4)"),
+        (lambda c: c.update(depth_filter={"hole_filling": {"mode": "up"}}), "depth_filter.hole_filling.mode",
+         "Input should be 'nearest', 'farthest' or 'left' (got 'up')"),
     ],
 )
 def test_bad_config_names_file_field_and_problem(tmp_path, registry, edit, field, problem):
