@@ -253,3 +253,88 @@ def test_filter_on_still_finds_the_box_and_times_itself():
     message = pipe.perceive(frame).message
     assert message.poses and "depth_filter" in message.latency_ms
     assert TABLE_HEIGHT < message.poses[0].position[2] < TABLE_HEIGHT + TALL_BOX.size[2] + 0.05
+
+
+# --- on the simulator's sensor models -------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def box_scene():
+    """A 12 cm box on the table, seen straight down from 0.6 m (as tests/test_sensors.py)."""
+    from grasp_daemon.sim.scene import ObjectSpec, SceneSpec, TabletopScene
+    from test_sensors import BOX_HEIGHT, STEREO_SMALL, looking_down
+
+    spec = SceneSpec(seed=1, objects=(ObjectSpec(urdf="cube.urdf", scale=BOX_HEIGHT),), placement_half_extent=(0.05, 0.05),
+                     camera=looking_down(0.6, STEREO_SMALL))
+    with TabletopScene(spec) as scene:
+        yield scene
+
+
+def sensed_frames(scene, sensor, count: int):
+    from grasp_daemon.types import Frame, FrameHeader
+
+    renderings = [scene.render(sensor, np.random.default_rng(index)) for index in range(count)]
+    frames = [Frame(header=FrameHeader(frame_id=index, stamp_ns=index * 33_000_000, **rendering.header_fields),
+                    color=rendering.color, depth=rendering.depth) for index, rendering in enumerate(renderings)]
+    return renderings, frames
+
+
+def open_table(rendering) -> np.ndarray:
+    """Table pixels at least 20 px from the box and away from the border and the stereo left band."""
+    import cv2
+
+    near_box = cv2.dilate((rendering.labels == 0).astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
+    table = (rendering.labels == -1) & ~near_box
+    table[:10], table[-10:], table[:, :60], table[:, -10:] = False, False, False, False
+    return table
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("sensor_name, spatial_factor, chain_factor", [("stereo", 1.5, 2.0), ("kinect", 4.0, 6.0)])
+def test_the_chain_lowers_the_depth_error_of_a_sensor_model_on_the_table(box_scene, sensor_name, spatial_factor,
+                                                                         chain_factor):
+    """Measured (RMS against PyBullet's exact depth on the open table, mm): stereo 1.28 raw, 0.68 after the
+    spatial filter, 0.53 after spatial + temporal over 8 frames; kinect 1.31, 0.16, 0.10."""
+    from grasp_daemon.sim.sensors import sensor_spec
+    from test_sensors import STEREO_SMALL
+
+    sensor = sensor_spec(sensor_name).model_copy(update={"optics": STEREO_SMALL})
+    truth = box_scene.render_view(sensor.camera(box_scene.spec.camera)).depth
+    renderings, frames = sensed_frames(box_scene, sensor, 8)
+    table = open_table(renderings[0])
+
+    def rms(depth):
+        return float(np.sqrt(np.mean((depth - truth)[table & (depth > 0)] ** 2)))
+
+    raw = rms(frames[0].depth)
+    assert rms(SpatialFilter(SpatialFilterSettings()).apply(frames[0].depth)) < raw / spatial_factor
+    chain = DepthFilterChain(DepthFilterSettings(enabled=True, hole_filling=HoleFillingSettings(enabled=False)))
+    for frame in frames:
+        filtered = chain.apply(frame)
+    assert rms(filtered.depth) < raw / chain_factor
+
+
+@pytest.mark.sim
+def test_stereo_holes_next_to_the_box_never_become_segment_points(box_scene):
+    from grasp_daemon.sim.sensors import sensor_spec
+    from test_sensors import STEREO_SMALL
+
+    sensor = sensor_spec("stereo").model_copy(update={"optics": STEREO_SMALL})
+    background = box_scene.render_background(sensor, np.random.default_rng(10))
+    renderings, frames = sensed_frames(box_scene, sensor, 3)
+    pipe = pipeline(enabled=True)
+    from grasp_daemon.types import Frame, FrameHeader
+
+    pipe.perceive(Frame(header=FrameHeader(frame_id=0, stamp_ns=0, background=True, **background.header_fields),
+                        color=background.color, depth=background.depth))
+    for index, frame in enumerate(frames):
+        frame = type(frame)(header=frame.header.model_copy(update={"frame_id": index + 1, "stamp_ns": (index + 1) * 33_000_000}),
+                            color=frame.color, depth=frame.depth)
+        segments = pipe.perceive(frame).segmentation.segments
+        holes = frame.depth == 0
+        assert segments, "the box is found"
+        box_band = np.zeros_like(holes)
+        for segment in segments:
+            assert not holes[segment.pixels[:, 1], segment.pixels[:, 0]].any()
+            u0, v0, u1, v1 = segment.bbox
+            box_band[max(0, v0 - 10): v1 + 10, max(0, u0 - 10): u1 + 10] = True
+        assert (holes & box_band).sum() > 50  # the occlusion band beside the box: holes the chain filled
