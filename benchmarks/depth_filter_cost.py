@@ -6,9 +6,9 @@ Renders ``--renders`` frames of a seeded tabletop of 6 ``random:0-399`` objects 
 sensor model at 640x480 (the scene's default camera), then runs the chain with its default settings
 (``enabled: true``, everything else as shipped) over ``--frames`` frames, cycling through the
 renders with increasing ids and stamps 1/30 s apart, so the temporal filter keeps its history.  One
-core (pinned), OpenCV on one thread; the wall time of each ``DepthFilterChain.apply`` call, median
-and p95, and each filter alone.  ``--json OUT`` figures: {"width", "height", "frames", "renders",
-"invalid_share", "chain_ms": {p50_ms, p95_ms, max_ms}, "spatial_ms", "temporal_ms", "hole_filling_ms",
+core (pinned), OpenCV on one thread; the CPU time of each ``DepthFilterChain.apply`` call (median,
+p95, max, and the wall time's median), and of each filter alone.  ``--json OUT`` figures: {"width", "height", "frames", "renders",
+"invalid_share", "chain_ms": {p50_ms, p95_ms, max_ms, wall_p50_ms}, "spatial_ms", "temporal_ms", "hole_filling_ms",
 "spatial_iterations_1_ms", "hole_filling_farthest_ms", "hole_filling_left_ms"}.
 """
 
@@ -23,12 +23,15 @@ from _toolkit import percentiles, pin_to_one_core, parser, write_json
 
 
 def timed(function, frames) -> dict[str, float]:
-    timings = []
+    """CPU time of this thread per call (on a shared machine the wall time also counts the other
+    processes' turns on the core), and the wall time's median beside it."""
+    cpu, wall = [], []
     for frame in frames:
-        started = time.perf_counter()
+        started, started_wall = time.thread_time(), time.perf_counter()
         function(frame)
-        timings.append((time.perf_counter() - started) * 1e3)
-    return percentiles(timings)
+        cpu.append((time.thread_time() - started) * 1e3)
+        wall.append((time.perf_counter() - started_wall) * 1e3)
+    return {**percentiles(cpu), "wall_p50_ms": round(float(np.median(wall)), 3)}
 
 
 def main() -> None:
