@@ -72,6 +72,12 @@ ros2_input:
   camera_to_base: null        # 4x4 row-major, camera optical frame -> base (required with input: ros2)
   background_frames: 0        # the first N frames show the empty workspace (for the background model)
 
+# Depth pre-processing before the background stage, after librealsense's post-processing chain
+# (spatial edge-preserving, temporal, hole filling; docs/perception/depth_filter.md). Off: the
+# stages get the frames as decoded.
+depth_filter:
+  enabled: false
+
 max_poses: 10
 status_period_s: 1.0
 frame_deadline_s: 2.0      # a frame longer than this in background..filter: stage_timeout, status stalled

@@ -74,7 +74,7 @@ def test_spatial_filter_smooths_a_noisy_plane_and_keeps_a_3cm_step_sharp():
     inner[10:-10, 10:SHAPE[1] // 2 - 10] = inner[10:-10, SHAPE[1] // 2 + 10:-10] = True
     before = np.sqrt(np.mean((noisy - truth)[inner] ** 2))
     after = np.sqrt(np.mean((filtered - truth)[inner] ** 2))
-    assert after < before / 5  # measured: 3.0 mm -> 0.45 mm
+    assert after < before / 5  # measured: 3.0 mm -> 0.34 mm
     # The two columns either side of the step keep their own side's depth: nothing blended across.
     edge = slice(SHAPE[1] // 2 - 2, SHAPE[1] // 2 + 2)
     assert np.abs(filtered[:, edge] - truth[:, edge]).max() < 3 * NOISE

@@ -1,2 +1,2 @@
-"""Perception helpers the stages share: depth smoothing, the pinhole camera, the organized cloud,
-the table plane, image regions and segments."""
+"""Perception helpers the stages share: depth smoothing, the depth filter chain run before the stages,
+the pinhole camera, the organized cloud, the table plane, image regions and segments."""
