@@ -1,13 +1,14 @@
-"""Regenerate every table of docs/benchmarks.md from its JSON in docs/results/.
+"""Regenerate every table of docs/benchmarks.md and docs/real_cell.md from its JSON in docs/results/.
 
     .venv/bin/python benchmarks/docs_tables.py           # rewrite the tables
     .venv/bin/python benchmarks/docs_tables.py --check   # exit 1 when a table would change
 
 A table sits between ``<!-- generated:NAME:begin -->`` and ``<!-- generated:NAME:end -->`` and
-is rendered from ``results/NAME.json`` beside the docs file, or from ``results/NAME.RUN.json``
+is rendered from ``results/NAME.json`` beside the docs files, or from ``results/NAME.RUN.json``
 for each run of a table of several runs (``SECTIONS`` below lists them).  Each JSON is what a
 benchmark script's ``--json`` writes: {"command", "commit", "date", "figures"}; the table ends
-with a line naming the commit, date and command of each run.  A missing JSON is an error.
+with a line naming the commit, date and command of each run.  A missing JSON is an error, and so
+is a registered table that none of the docs files has (or that two have).
 
 The judge's table (``judge``) joins the ``grasp-daemon benchmark --json`` reports of every
 policy on the same scenes under one ceiling (``grasp_daemon.sim.benchmark.with_ceiling``).
@@ -296,6 +297,18 @@ def sensor_cost(runs: Runs) -> str:
                   "the model's own work"], rows)
 
 
+def depth_filter_cost(f: Figures) -> str:
+    """benchmarks/depth_filter_cost.py: one core's CPU per frame of the chain and of each filter."""
+    parts = [("the chain, default settings", "chain_ms"), ("spatial (2 iterations)", "spatial_ms"),
+             ("spatial, 1 iteration", "spatial_iterations_1_ms"), ("temporal", "temporal_ms"),
+             ("hole filling, nearest", "hole_filling_ms"), ("hole filling, farthest", "hole_filling_farthest_ms"),
+             ("hole filling, left", "hole_filling_left_ms")]
+    rows = [[name if key != "chain_ms" else bold(name), ms(f[key]["p50_ms"]), ms(f[key]["p95_ms"])]
+            for name, key in parts if key in f]
+    return table([f"depth filter on {f['frames']} stereo-model frames, {f['width']}×{f['height']} "
+                  f"({percent(f['invalid_share'], 0)} holes), one core", "CPU p50", "CPU p95"], rows)
+
+
 def dataset_speed(f: Figures) -> str:
     """``grasp-daemon dataset generate`` prints these (no JSON writer): figures by hand."""
     return table([f"`dataset generate`, {f['scenes']} scenes of one object, {f['grasps_per_object']} grasps each, "
@@ -485,6 +498,7 @@ SECTIONS: dict[str, Section] = {
     "frame-memory": Section(frame_memory, ("640x480", "1920x1080", "4096x4096")),
     "grasp-cost": Section(single(grasp_cost)),
     "sensor-cost": Section(sensor_cost, ("stereo",)),
+    "depth-filter-cost": Section(single(depth_filter_cost)),
     "dataset-speed": Section(single(dataset_speed)),
     "gate-fuzz": Section(gate_fuzz, ("seed0", "seed1")),
     "soak": Section(soak, ("fuzz-seed0", "fuzz-seed1", "soak", "faults")),
@@ -543,16 +557,23 @@ def section_text(text: str, name: str) -> str:
     return section_pattern(name).search(text)[2]
 
 
-def regenerated(text: str, results: Path) -> str:
-    """``text`` with every registered section rendered afresh; a section of the docs the registry lacks is an error."""
-    in_docs = re.findall(r"<!-- generated:([\w-]+):begin -->", text)
-    if unknown := sorted(set(in_docs) - SECTIONS.keys()):
+def regenerated(texts: dict[Path, str], results: Path) -> dict[Path, str]:
+    """Each docs file's text with its registered sections rendered afresh; a section no file has, one two
+    files have, or one the registry lacks is an error."""
+    in_docs = {path: re.findall(r"<!-- generated:([\w-]+):begin -->", text) for path, text in texts.items()}
+    every = [name for names in in_docs.values() for name in names]
+    if unknown := sorted(set(every) - SECTIONS.keys()):
         raise SystemExit(f"no render function for the generated section(s) {', '.join(unknown)}: add them to SECTIONS")
-    if absent := sorted(SECTIONS.keys() - set(in_docs)):
+    if absent := sorted(SECTIONS.keys() - set(every)):
         raise SystemExit(f"the docs have no generated section {', '.join(absent)}")
-    for name in in_docs:
-        text = section_pattern(name).sub(lambda match: match[1] + render(name, results) + match[3], text)
-    return text
+    if twice := sorted({name for name in every if every.count(name) > 1}):
+        raise SystemExit(f"the generated section(s) {', '.join(twice)} appear more than once in the docs")
+    updated = {}
+    for path, text in texts.items():
+        for name in in_docs[path]:
+            text = section_pattern(name).sub(lambda match: match[1] + render(name, results) + match[3], text)
+        updated[path] = text
+    return updated
 
 
 def record(path: Path, command: str, commit: str | None, date: str | None, recorded_from_docs: bool) -> None:
@@ -568,7 +589,8 @@ def record(path: Path, command: str, commit: str | None, date: str | None, recor
 
 def main() -> int:
     arguments = parser(__doc__, figures=False)
-    arguments.add_argument("--docs", type=Path, default=REPO / "docs" / "benchmarks.md", help="the docs file (default docs/benchmarks.md)")
+    arguments.add_argument("--docs", type=Path, action="append",
+                           help="a docs file (repeatable; default docs/benchmarks.md and docs/real_cell.md)")
     arguments.add_argument("--check", action="store_true", help="change nothing; exit 1 when a table differs from its JSON")
     commands = arguments.add_subparsers(dest="action")
     wrap = commands.add_parser("record", help="wrap a JSON of bare figures in place with its command, commit and date")
@@ -581,15 +603,20 @@ def main() -> int:
     if args.action == "record":
         record(args.file, args.command, args.commit, args.date, args.recorded_from_docs)
         return 0
-    text = args.docs.read_text()
-    updated = regenerated(text, args.docs.parent / "results")
+    paths = args.docs or [REPO / "docs" / "benchmarks.md", REPO / "docs" / "real_cell.md"]
+    texts = {path: path.read_text() for path in paths}
+    updated = regenerated(texts, paths[0].parent / "results")
     if args.check:
-        if changed := [name for name in SECTIONS if section_text(updated, name) != section_text(text, name)]:
-            print(f"{args.docs}: these tables differ from their JSON: {', '.join(changed)} (run benchmarks/docs_tables.py)",
+        changed = [f"{path.name}: {name}" for path, text in texts.items()
+                   for name in re.findall(r"<!-- generated:([\w-]+):begin -->", text)
+                   if section_text(updated[path], name) != section_text(text, name)]
+        if changed:
+            print(f"these tables differ from their JSON: {', '.join(changed)} (run benchmarks/docs_tables.py)",
                   file=sys.stderr)
             return 1
         return 0
-    args.docs.write_text(updated)
+    for path, text in updated.items():
+        path.write_text(text)
     return 0
 
 

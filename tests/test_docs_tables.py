@@ -1,4 +1,5 @@
-"""docs/benchmarks.md's generated tables are what benchmarks/docs_tables.py renders from docs/results/."""
+"""docs/benchmarks.md's and docs/real_cell.md's generated tables are what benchmarks/docs_tables.py renders
+from docs/results/."""
 
 from __future__ import annotations
 
@@ -16,14 +17,18 @@ pytestmark = pytest.mark.sim
 
 SCRIPT = REPO / "benchmarks" / "docs_tables.py"
 DOCS = REPO / "docs" / "benchmarks.md"
+CELL_DOCS = REPO / "docs" / "real_cell.md"
 
 
 def check(docs):
-    return subprocess.run([sys.executable, str(SCRIPT), "--check", "--docs", str(docs)], capture_output=True, text=True, timeout=30)
+    files = [docs, docs.parent / CELL_DOCS.name]
+    return subprocess.run([sys.executable, str(SCRIPT), "--check", *(f"--docs={path}" for path in files)],
+                          capture_output=True, text=True, timeout=30)
 
 
 def copy_of_the_docs(tmp_path):
     shutil.copy(DOCS, tmp_path / "benchmarks.md")
+    shutil.copy(CELL_DOCS, tmp_path / CELL_DOCS.name)
     shutil.copytree(DOCS.parent / "results", tmp_path / "results")
     return tmp_path / "benchmarks.md"
 
@@ -32,6 +37,7 @@ def test_the_committed_tables_match_their_json_and_the_docs_stay_short():
     run = check(DOCS)
     assert run.returncode == 0, run.stderr
     assert len(DOCS.read_text().splitlines()) <= 500
+    assert len(CELL_DOCS.read_text().splitlines()) <= 300
 
 
 def test_a_figure_changed_in_its_json_fails_the_check_naming_the_table(tmp_path):

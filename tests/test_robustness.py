@@ -76,6 +76,8 @@ def test_openings_grow_by_the_uncertainty_at_the_grasps_distance_from_the_camera
     assert grown.width == pytest.approx(0.045 + 2 * slack, abs=1e-9)
     (capped,), _ = ranked(scene, [lone.model_copy(update={"width": 0.075})], QUICK_CALIBRATION)
     assert capped.width == 0.08  # never past the gripper's opening
+    (too_wide,), _ = ranked(scene, [lone.model_copy(update={"width": 0.09})], QUICK_CALIBRATION)
+    assert too_wide.width == 0.09  # nor narrower than asked: the grasp filter drops it
 
 
 def test_ranking_off_publishes_the_detectors_poses_unchanged(scene):

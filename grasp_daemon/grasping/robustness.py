@@ -109,8 +109,10 @@ def robust_quality(features: GripFeatures) -> float:
 
 
 def widened(width: float, slack_m: float, max_opening: float) -> float:
-    """The opening that still clears the object when it is up to ``slack_m`` off on either side."""
-    return min(width + 2 * slack_m, max_opening)
+    """The opening that still clears the object when it is up to ``slack_m`` off on either side: never
+    past ``max_opening`` by the widening, and never narrower than asked (a grasp too wide for the
+    gripper stays too wide, for the grasp filter to drop)."""
+    return max(width, min(width + 2 * slack_m, max_opening))
 
 
 def _unit_rows(vectors: np.ndarray) -> np.ndarray:
