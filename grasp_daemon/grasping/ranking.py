@@ -32,7 +32,7 @@ def rank_robustly(poses: list[GraspPose], inputs: DetectionInput, settings: Robu
         width = widened(pose.width, gripper.clearance_for(distance), gripper.max_opening) if settings.widen_openings \
             else pose.width
         features = grip_features(pose, width, segment.points, segmentation.scene.points, segmentation.table,
-                                 camera, rotations, translations)
+                                 camera, rotations, translations, settings.clearance_m)
         quality = robust_quality(features)
         ranked.append(pose.model_copy(update={
             "width": width,

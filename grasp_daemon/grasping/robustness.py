@@ -54,6 +54,10 @@ class RobustnessSettings(BaseModel):
     enabled: bool = Field(default=True, description="rank by robust quality (false: the detector's score alone)")
     samples: int = Field(default=12, ge=1, le=256, description="pose perturbations per grasp")
     weight: float = Field(default=1.0, ge=0, le=10, description="published score = score × quality ** weight")
+    clearance_m: float = Field(
+        default=0.0, ge=0, le=0.05,
+        description="the hand's boxes grow by this in the check: the seen surface can lie below the true one "
+                    "(rims, edges, parts the camera does not see), m")
     widen_openings: bool = Field(
         default=True, description="open each grasp wider by the pose uncertainty on each side (at most max_opening)")
 
@@ -81,7 +85,7 @@ def perturbations(uncertainty: PoseUncertainty, samples: int, seed: int = 0) -> 
 
 def grip_features(pose: GraspPose, width: float, segment_points: np.ndarray, scene_points: np.ndarray,
                   table: TablePlane | None, camera_position: np.ndarray, rotations: np.ndarray,
-                  translations: np.ndarray) -> GripFeatures:
+                  translations: np.ndarray, clearance: float = 0.0) -> GripFeatures:
     """The grasp's features under each perturbation (the hand moved, the points where they are)."""
     position = np.asarray(pose.position)
     approach, closing = np.asarray(pose.approach), np.asarray(pose.closing_axis)
@@ -93,9 +97,9 @@ def grip_features(pose: GraspPose, width: float, segment_points: np.ndarray, sce
 
     near = np.linalg.norm(scene_points - position, axis=1) <= HAND_REACH_M + FINGER_LENGTH_M + 0.02
     scene = _in_hand(scene_points[near], positions, hand_axes)  # (K, M, 3): along, across, ahead
-    free = ~_hand_meets(scene, width)
+    free = ~_hand_meets(scene, width, clearance)
     if table is not None:
-        free &= _fingertips_above(table, positions, hand_axes, width)
+        free &= _fingertips_above(table, positions, hand_axes, width, clearance)
 
     local = _in_hand(segment_points, positions, hand_axes)  # (K, N, 3)
     between = (np.abs(local[..., 1]) <= FINGER_PAD_WIDTH_M / 2) & (local[..., 2] <= 0) \
@@ -125,20 +129,21 @@ def _in_hand(points: np.ndarray, positions: np.ndarray, hand_axes: np.ndarray) -
     return np.einsum("knj,kij->kni", points[None, :, :] - positions[:, None, :], hand_axes)
 
 
-def _hand_meets(local: np.ndarray, width: float) -> np.ndarray:
-    """(K,) whether each hand, swept in along its approach, meets one of the points."""
+def _hand_meets(local: np.ndarray, width: float, clearance: float) -> np.ndarray:
+    """(K,) whether each hand (its boxes grown by ``clearance``), swept in along its approach, meets one of the points."""
     along, across, behind = np.abs(local[..., 0]), np.abs(local[..., 1]), -local[..., 2]
-    swept = behind >= 0
-    palm = swept & (behind >= FINGER_LENGTH_M) & (along <= PALM_HALF_LENGTH_M) & (across <= PALM_HALF_WIDTH_M)
-    fingers = swept & (across <= FINGER_PAD_WIDTH_M / 2) & (along >= width / 2) \
-        & (along <= width / 2 + FINGER_THICKNESS_M)
+    swept = behind >= -clearance
+    palm = swept & (behind >= FINGER_LENGTH_M - clearance) & (along <= PALM_HALF_LENGTH_M + clearance) \
+        & (across <= PALM_HALF_WIDTH_M + clearance)
+    fingers = swept & (across <= FINGER_PAD_WIDTH_M / 2 + clearance) & (along >= width / 2 - clearance) \
+        & (along <= width / 2 + FINGER_THICKNESS_M + clearance)
     return (palm | fingers).any(axis=1)
 
 
-def _fingertips_above(table: TablePlane, positions: np.ndarray, hand_axes: np.ndarray, width: float) -> np.ndarray:
-    """(K,) whether every fingertip corner stays above the table plane."""
+def _fingertips_above(table: TablePlane, positions: np.ndarray, hand_axes: np.ndarray, width: float,
+                      clearance: float) -> np.ndarray:
+    """(K,) whether every fingertip corner stays ``clearance`` above the table plane."""
     corners = np.array([[sx * (width / 2 + ox), sy * FINGER_PAD_WIDTH_M / 2, 0.0]
                         for sx in (-1, 1) for ox in (0.0, FINGER_THICKNESS_M) for sy in (-1, 1)])
     world = positions[:, None, :] + np.einsum("ci,kij->kcj", corners, hand_axes)
-    return (world @ table.normal + table.offset > 0).all(axis=1)
-
+    return (world @ table.normal + table.offset > clearance).all(axis=1)
