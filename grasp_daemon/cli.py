@@ -76,6 +76,24 @@ def cell_error_from(calibration_error: str | None, intrinsics_error: float | Non
         raise click.UsageError(str(exc)) from None
 
 
+def with_pose_uncertainty(config, text: str):
+    """``config`` with ``gripper.pose_uncertainty`` from ``--pose-uncertainty T_MM,R_DEG`` (a bad value names the option)."""
+    from grasp_daemon.config import PoseUncertaintySettings
+    from grasp_daemon.sim.cell_error import parse_calibration_error
+
+    try:
+        translation_mm, rotation_deg = parse_calibration_error(text)
+    except ValueError as exc:
+        raise click.UsageError(str(exc).replace("--calibration-error", "--pose-uncertainty")) from None
+    try:
+        uncertainty = PoseUncertaintySettings(translation_m=translation_mm / 1000.0, rotation_deg=rotation_deg)
+    except ValueError as exc:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        raise click.UsageError(f"--pose-uncertainty {text!r}: gripper.pose_uncertainty {problems}") from None
+    gripper = config.gripper.model_copy(update={"pose_uncertainty": uncertainty})
+    return config.model_copy(update={"gripper": gripper})
+
+
 # The names of grasp_daemon.sim.sensors.SENSORS (that package needs pybullet; the CLI loads without it).
 SENSOR_NAMES = ("ideal", "kinect", "stereo")
 
@@ -398,10 +416,13 @@ def demo(config_path, frames, num_objects, object_spec, seed, executor, scenario
               help="import this module as a stage plugin too (a detector of your own; repeatable, workers import it by name)")
 @cell_error_options
 @sensor_option
+@click.option("--pose-uncertainty", "pose_uncertainty", default=None, metavar="T_MM,R_DEG",
+              help="configure the daemon for this calibration accuracy (gripper.pose_uncertainty), e.g. the "
+                   "--calibration-error it is told through")
 @needs_simulator
 def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, objects_per_scene, seed, max_attempts,
               width, height, workers, fill_graspable, cache_dir, json_out, markdown_out, docs_out, plugin_modules,
-              calibration_error, intrinsics_error, sensor_name) -> None:
+              calibration_error, intrinsics_error, sensor_name, pose_uncertainty) -> None:
     """Clear simulated tables with the real pipeline and the PyBullet gripper; report per-object rates and latency."""
     from grasp_daemon.sim.benchmark import (
         Benchmark, comparison_markdown, format_table, graspable_ceiling, replace_docs_section, with_ceiling, write_reports,
@@ -416,6 +437,8 @@ def benchmark(detector, detectors, scenarios, config_path, object_spec, scenes, 
     if config_path is None and Path(DEFAULT_CONFIG).exists():
         config_path = DEFAULT_CONFIG
     base = _config_or_defaults(config_path).model_copy(update={"executor": "pybullet"})
+    if pose_uncertainty is not None:
+        base = with_pose_uncertainty(base, pose_uncertainty)
     try:
         runners = {
             (scenario, name): Benchmark(base.model_copy(update={"detector": name}), object_spec, scenes, objects_per_scene, seed,

@@ -73,6 +73,8 @@ def test_a_scene_seed_draws_one_error_and_another_seed_another_direction(renderi
     (["--calibration-error", "3"], "expected T_MM,R_DEG"),
     (["--calibration-error", "-1,0.5"], "T_MM must be a finite number >= 0"),
     (["--intrinsics-error", "-2"], "PERCENT must be at least 0"),
+    (["--pose-uncertainty", "3"], "expected T_MM,R_DEG"),
+    (["--pose-uncertainty", "80,0.5"], "translation_m"),
 ])
 def test_a_bad_cell_error_is_refused_naming_the_option(args, problem):
     run = cli("benchmark", "--detector", "pca", "--scenes", "1", *args)
@@ -106,6 +108,13 @@ def test_a_large_calibration_error_costs_lifts_and_the_report_records_it(tmp_pat
     search = {obj.scene_seed: {obj.name: False} for obj in miscalibrated.placed}
     joined = with_ceiling([told_truth, miscalibrated.model_copy(update={"ceiling_search": search})])
     assert joined[1].graspable_rate == 1.0 and joined[1].ceiling_misses == 2
+
+
+def test_the_report_names_the_pose_uncertainty_the_daemon_was_configured_for(tmp_path):
+    tolerant = benchmark_report(tmp_path, "--calibration-error", "3,0.5", "--pose-uncertainty", "3,0.5")
+    assert tolerant.pose_uncertainty == (0.003, 0.5)
+    assert benchmark_report(tmp_path).pose_uncertainty == (0.0, 0.0)
+    assert "| isolated | `pca` (3 mm, 0.5°; pose_uncertainty 3 mm, 0.5°) |" in comparison_markdown([tolerant])
 
 
 def test_sim_camera_headers_carry_the_told_calibration():

@@ -161,6 +161,8 @@ class BenchmarkReport(BaseModel):
     placed: list[ObjectOutcome] = []  # every object placed, for joining runs (with_ceiling, paired comparisons)
     calibration_error: CellError | None = None  # the told camera calibration's error; None: told the truth
     sensor: str = DEFAULT_SENSOR  # the depth sensor model the frames went through (grasp_daemon.sim.sensors)
+    # The calibration accuracy the daemon was configured for (gripper.pose_uncertainty): translation m, rotation °.
+    pose_uncertainty: tuple[float, float] = (0.0, 0.0)
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -496,6 +498,8 @@ class Benchmark:
             failed_scenes={outcome.scene_seed: outcome.error for outcome in outcomes if outcome.error},
             calibration_error=self.cell_error,
             sensor=self.sensor,
+            pose_uncertainty=(self.config.gripper.pose_uncertainty.translation_m,
+                              self.config.gripper.pose_uncertainty.rotation_deg),
             **sorting,
         )
 
@@ -694,12 +698,17 @@ def _interval(ci: tuple[float, float] | None) -> str:
 
 
 def policy_name(report: BenchmarkReport) -> str:
-    """The report's policy for tables: the detector, with the sensor it saw through and the cell error it
-    was told through when they are not the ideal camera and the truth."""
+    """The report's policy for tables: the detector, with the sensor it saw through, the cell error it
+    was told through and the pose uncertainty it was configured for, when they are not the ideal camera,
+    the truth and none."""
     error = report.calibration_error
     seen = [] if report.sensor == DEFAULT_SENSOR else [f"{report.sensor} sensor"]
     told = [] if error is None else [error.label]
-    return f"`{report.detector}`" + (f" ({'; '.join(seen + told)})" if seen or told else "")
+    translation_m, rotation_deg = report.pose_uncertainty
+    tolerated = [] if (translation_m, rotation_deg) == (0.0, 0.0) else \
+        [f"pose_uncertainty {translation_m * 1000:g} mm, {rotation_deg:g}°"]
+    notes = seen + told + tolerated
+    return f"`{report.detector}`" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 def format_table(report: BenchmarkReport) -> str:
