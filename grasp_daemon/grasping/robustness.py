@@ -44,6 +44,7 @@ from grasp_daemon.grasping.hand import (
 from grasp_daemon.types import GraspPose, PoseUncertainty, TablePlane
 
 _MIN_CAUGHT_POINTS = 3
+_SWEEP_M = 0.25  # how far behind the fingertips the check follows the hand's way in (pre-grasp 0.10 m + the palm)
 
 
 class RobustnessSettings(BaseModel):
@@ -95,13 +96,21 @@ def grip_features(pose: GraspPose, width: float, segment_points: np.ndarray, sce
     axes = np.stack([closing, side, approach])  # rows: the hand's x, y, z in the base frame
     hand_axes = axes @ rotations.transpose(0, 2, 1)  # (K, 3, 3): each perturbation's axes as rows
 
-    near = np.linalg.norm(scene_points - position, axis=1) <= HAND_REACH_M + FINGER_LENGTH_M + 0.02
-    scene = _in_hand(scene_points[near], positions, hand_axes)  # (K, M, 3): along, across, ahead
+    # Only points in the nominal hand's swept column (grown by the largest perturbation) can meet any
+    # of the perturbed hands: the rest are dropped before the (K, N) work.
+    shift = float(np.max(np.linalg.norm(positions - position, axis=1)))
+    turn = float(np.max(np.linalg.norm(hand_axes - axes, axis=2)))  # ≈ the largest rotation, rad
+    margin = shift + turn * (HAND_REACH_M + _SWEEP_M) + clearance + 0.001
+    column = _in_column(scene_points, position, axes, PALM_HALF_LENGTH_M + margin, PALM_HALF_WIDTH_M + margin,
+                        margin, _SWEEP_M)
+    scene = _in_hand(scene_points[column], positions, hand_axes)  # (K, M, 3): along, across, ahead
     free = ~_hand_meets(scene, width, clearance)
     if table is not None:
         free &= _fingertips_above(table, positions, hand_axes, width, clearance)
 
-    local = _in_hand(segment_points, positions, hand_axes)  # (K, N, 3)
+    between_fingers = _in_column(segment_points, position, axes, width / 2 + margin, FINGER_PAD_WIDTH_M / 2 + margin,
+                                 margin, FINGER_LENGTH_M + margin)
+    local = _in_hand(segment_points[between_fingers], positions, hand_axes)  # (K, N, 3)
     between = (np.abs(local[..., 1]) <= FINGER_PAD_WIDTH_M / 2) & (local[..., 2] <= 0) \
         & (local[..., 2] >= -FINGER_LENGTH_M) & (np.abs(local[..., 0]) < width / 2)
     return GripFeatures(free=free, caught=between.sum(axis=1) >= _MIN_CAUGHT_POINTS)
@@ -121,6 +130,14 @@ def widened(width: float, slack_m: float, max_opening: float) -> float:
 
 def _unit_rows(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.linalg.norm(vectors, axis=1, keepdims=True)
+
+
+def _in_column(points: np.ndarray, position: np.ndarray, axes: np.ndarray, half_along: float, half_across: float,
+               ahead: float, behind: float) -> np.ndarray:
+    """(N,) bool: the points in the box about the nominal hand, ``ahead`` past its fingertips to ``behind`` back."""
+    local = (points - position) @ axes.T
+    return (np.abs(local[:, 0]) <= half_along) & (np.abs(local[:, 1]) <= half_across) & (local[:, 2] <= ahead) \
+        & (local[:, 2] >= -behind)
 
 
 def _in_hand(points: np.ndarray, positions: np.ndarray, hand_axes: np.ndarray) -> np.ndarray:
