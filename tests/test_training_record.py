@@ -62,6 +62,9 @@ def test_every_shipped_model_records_tuning_objects_its_scene_seeds_and_the_comm
     assert record.objects and held_out_objects(record.objects) == []
     assert len(record.seeds) >= 50 and len(set(record.seeds)) == len(record.seeds)
     assert record.command.startswith("grasp-daemon train ")
+    # Labelled by executing in the simulator, whose calibration is exact: said in the file.
+    assert json.loads(model.with_suffix(".json").read_text())["training"]["pose_uncertainty"] == {
+        "translation_m": 0.0, "rotation_deg": 0.0}
 
 
 @pytest.mark.sim
@@ -105,6 +108,9 @@ def test_a_malformed_training_block_is_refused_naming_the_file_and_the_field(mod
     model = logistic_model(tmp_path) if model == "logistic" else model
     copy = copy_with_training(model, tmp_path / "bad", seeds=[1, -2], command="python train.py")
     with pytest.raises((ModelError, ModelFileError, ValueError), match=rf"{re.escape(str(copy.with_suffix('.json')))}.*training seeds.1.*command"):
+        load(copy)
+    copy = copy_with_training(model, tmp_path / "unsure", pose_uncertainty={"translation_m": -0.003, "rotation_deg": 0.5})
+    with pytest.raises((ModelError, ModelFileError, ValueError), match=r"training pose_uncertainty.translation_m"):
         load(copy)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from grasp_daemon.install.extras import simulator_available
 
@@ -65,6 +65,9 @@ def check_arrays(arrays: dict[str, np.ndarray], spec: dict[str, tuple[str, int]]
             raise ValueError(f"{name} holds non-finite values")
 
 
+EXACT_CELL = {"translation_m": 0.0, "rotation_deg": 0.0}  # the pose uncertainty of labels the simulator made
+
+
 class TrainingRecord(BaseModel):
     """A model JSON's ``training`` block: what the model was trained on, and how."""
 
@@ -74,6 +77,17 @@ class TrainingRecord(BaseModel):
     seeds: tuple[Annotated[int, Field(ge=0)], ...] = Field(description="the training scenes' seeds")
     command: str = Field(pattern=r"^grasp-daemon ", description="the command that trained it")
     data_commands: tuple[str, ...] = Field(default=(), description="the commands that made the data it read, if not this one")
+    pose_uncertainty: dict[str, Annotated[float, Field(ge=0)]] = Field(
+        default_factory=lambda: dict(EXACT_CELL),
+        description="the calibration accuracy its labels assumed (gripper.pose_uncertainty: translation_m, rotation_deg); "
+                    "the simulator labels in an exact cell")
+
+    @field_validator("pose_uncertainty")
+    @classmethod
+    def _uncertainty_fields(cls, value: dict[str, float]) -> dict[str, float]:
+        if set(value) != set(EXACT_CELL):
+            raise ValueError(f"needs exactly {', '.join(EXACT_CELL)}")
+        return value
 
 
 def check_training_record(metadata: dict, json_path: Path) -> TrainingRecord | None:

@@ -16,6 +16,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from grasp_daemon.formats.npz import EXACT_CELL
 from grasp_daemon.training_cli import allow_held_out_option, command_line, refuse_held_out
 
 from .params import AgileParams
@@ -147,12 +148,14 @@ def register(cli) -> None:
             recorded_spec = str(recorded["object_spec"]) if "object_spec" in recorded else None
             refuse_held_out(recorded_spec, allow_held_out, "--data", source=str(cached))
             training = {"objects": recorded_spec, "seeds": recorded["scene_seeds"].tolist() if "scene_seeds" in recorded else [],
-                        "command": command, "data_commands": [str(recorded["command"])] if "command" in recorded else []}
+                        "command": command, "data_commands": [str(recorded["command"])] if "command" in recorded else [],
+                        "pose_uncertainty": dict(EXACT_CELL)}
         else:
             refuse_held_out(object_spec, allow_held_out)
             scenario_list = [name.strip() for name in scenarios.split(",") if name.strip()]
             features, labels, objects = label_hands(object_spec, scenario_list, scenes, seed, hands_per_scene, segmentation)
-            training = {"objects": object_spec, "seeds": scene_seeds(seed, scenes), "command": command}
+            training = {"objects": object_spec, "seeds": scene_seeds(seed, scenes), "command": command,
+                        "pose_uncertainty": dict(EXACT_CELL)}
             if cached is not None:
                 data.mkdir(parents=True, exist_ok=True)
                 np.savez(cached, features=features, labels=labels, objects=objects, object_spec=np.array(object_spec),

@@ -29,6 +29,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from grasp_daemon.formats.npz import EXACT_CELL
 from grasp_daemon.training_cli import allow_held_out_option, command_line, refuse_held_out
 from grasp_daemon_plugins.haf.classifier import HafClassifier
 from grasp_daemon_plugins.haf.features import UNKNOWN_BANDS, FeatureSet, random_features, relative_heights, symmetry_bands
@@ -285,7 +286,8 @@ def add_train_command(train_group) -> None:
             labelled = index["spec"]
             data_command = index.get("command") if reused else None  # else this command labelled it
             training = {"objects": labelled["objects"], "seeds": training_scene_seeds(labelled["seed"], labelled["scenes"]),
-                        "command": command, "data_commands": [data_command] if data_command else []}
+                        "command": command, "data_commands": [data_command] if data_command else [],
+                        "pose_uncertainty": dict(EXACT_CELL)}
             model, report = fit(data, seed, pool_size, selected, training)
         npz_path, json_path = model.save(out)
         click.echo(json.dumps(report, indent=1))

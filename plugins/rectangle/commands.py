@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from grasp_daemon.formats.npz import EXACT_CELL
 from grasp_daemon.training_cli import allow_held_out_option, command_line, refuse_held_out
 
 
@@ -64,7 +65,7 @@ def _training_block(records: list, command: str) -> dict:
     known = [record for record in records if record is not None]
     return {"objects": ",".join(dict.fromkeys(record.objects for record in known)) if len(known) == len(records) else None,
             "seeds": [seed for record in known for seed in record.seeds], "command": command,
-            "data_commands": [record.command for record in known if record.command]}
+            "data_commands": [record.command for record in known if record.command], "pose_uncertainty": dict(EXACT_CELL)}
 
 
 def add_commands(cli) -> None:

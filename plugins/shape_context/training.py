@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from grasp_daemon.formats.npz import EXACT_CELL
 from grasp_daemon.sim.classes import OBJECT_CLASSES
 from grasp_daemon_plugins.shape_context.depth_profile import FEATURES as DEPTH_FEATURES
 from grasp_daemon_plugins.shape_context.descriptor import ANGULAR_BINS, RADIAL_BINS, squared_distances
@@ -222,7 +223,8 @@ def train(config_path: Path, out: Path, settings: TrainSettings, scenes: int, wo
     wall, cpu = time.perf_counter(), time.process_time()
     views = collect_views(config_path, TRAINING_INDICES, scenes, settings.seed, workers, progress)
     model, report = fit(views, settings)
-    training = {"objects": object_spec(TRAINING_INDICES), "seeds": view_scene_seeds(settings.seed, scenes), "command": command}
+    training = {"objects": object_spec(TRAINING_INDICES), "seeds": view_scene_seeds(settings.seed, scenes), "command": command,
+                "pose_uncertainty": dict(EXACT_CELL)}
     metadata = {"trained_on": object_spec(TRAINING_INDICES), "scenes": scenes, "seed": settings.seed, "words": settings.words,
                 "angular_bins": ANGULAR_BINS, "radial_bins": RADIAL_BINS, "training": training, **report}
     model = ShapeContextModel(**{**model.__dict__, "metadata": metadata})
