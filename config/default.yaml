@@ -55,6 +55,8 @@ ranking:
   enabled: true
   samples: 12
   weight: 1.0
+  clearance_m: 0.003   # the hand's boxes grow by this in the check: seen surfaces lie a little below the true ones
+  widen_openings: true
 
 # Always applied after the detector: nothing outside this box, wider than
 # gripper.max_opening or tilted more than this from straight down is published.

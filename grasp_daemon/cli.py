@@ -546,16 +546,18 @@ def evaluate() -> None:
               help="take the background and segmenter params from this daemon config (default: each plugin's defaults)")
 @click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path), help="write the report here")
 @allow_held_out_option
+@sensor_option
 @needs_simulator
 def evaluate_segmentation(segmenters, scenario, object_spec, scenes, seed, width, height, config_path, json_out,
-                          allow_held_out) -> None:
+                          allow_held_out, sensor_name) -> None:
     """Judge segmenters against the simulator's true object masks: recall, over/under-segmentation, CPU time."""
     from grasp_daemon.sim.segmentation_judge import format_report, judge, make_stages
 
     refuse_held_out(object_spec, allow_held_out)
     try:
         stages, make_background = make_stages(list(segmenters), _config_or_defaults(config_path))
-        report = judge(stages, make_background, scenario, object_spec, scenes, seed, width, height, progress=True)
+        report = judge(stages, make_background, scenario, object_spec, scenes, seed, width, height, progress=True,
+                       sensor=sensor_name)
     except ValueError as exc:  # an unknown segmenter, a bad object SPEC or bad params
         raise click.ClickException(str(exc)) from None
     click.echo(format_report(report))

@@ -36,7 +36,8 @@ def cli(*args: str):
     return CliRunner().invoke(main, ["--log-level", "warning", *args])
 
 
-@pytest.mark.parametrize("command", [["benchmark"], ["sim-camera"], ["dataset", "generate"], ["demo"]])
+@pytest.mark.parametrize("command", [["benchmark"], ["sim-camera"], ["dataset", "generate"], ["demo"],
+                                     ["evaluate", "segmentation"]])
 def test_every_rendering_command_takes_the_sensor_option(command):
     run = cli(*command, "--help")
     assert run.exit_code == 0 and "--sensor [ideal|kinect|stereo]" in run.output and "[default: ideal]" in run.output
@@ -138,3 +139,18 @@ def test_a_dataset_through_kinect_differs_from_ideal_and_records_the_sensor(tmp_
     command = shlex.split(read_dataset_record(kinect_out).command)
     assert command[command.index("--sensor") + 1] == "kinect"
     assert "--sensor" not in shlex.split(read_dataset_record(ideal_out).command)
+
+
+def test_the_segmentation_judge_sees_the_sensors_frames_and_says_so(tmp_path):
+    reports = {}
+    for sensor in ("ideal", "stereo"):
+        out = tmp_path / f"{sensor}.json"
+        run = cli("evaluate", "segmentation", "--segmenter", "convexity", "--scenario", "clutter", "--scenes", "1",
+                  "--width", "320", "--height", "240", "--sensor", sensor, "--json", str(out))
+        assert run.exit_code == 0, run.output
+        assert f"{sensor} sensor" in run.output
+        reports[sensor] = json.loads(out.read_text())
+    assert (reports["ideal"]["sensor"], reports["stereo"]["sensor"]) == ("ideal", "stereo")
+    # The same scene, its objects judged against the same true masks, seen through another sensor.
+    ideal, stereo = (reports[name]["segmenters"][0] for name in ("ideal", "stereo"))
+    assert ideal["objects"] == stereo["objects"] > 0

@@ -56,7 +56,7 @@ class RobustnessSettings(BaseModel):
     samples: int = Field(default=12, ge=1, le=256, description="pose perturbations per grasp")
     weight: float = Field(default=1.0, ge=0, le=10, description="published score = score × quality ** weight")
     clearance_m: float = Field(
-        default=0.0, ge=0, le=0.05,
+        default=0.003, ge=0, le=0.05,
         description="the hand's boxes grow by this in the check: the seen surface can lie below the true one "
                     "(rims, edges, parts the camera does not see), m")
     widen_openings: bool = Field(

@@ -25,6 +25,7 @@ from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.benchmark import scene_seeds, wilson_interval
 from grasp_daemon.sim.camera import frame_payload
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
+from grasp_daemon.sim.sensors import DEFAULT_SENSOR, SensorSpec, command_sensor, frame_rng
 from grasp_daemon.sim.scenarios import scenario_scene_spec
 from grasp_daemon.stages import BackgroundModel, Segmenter
 
@@ -78,6 +79,7 @@ class JudgeReport(_Report):
     height: int
     background_latency_ms: dict[str, float]
     segmenters: list[SegmenterScore]
+    sensor: str = DEFAULT_SENSOR  # the depth sensor model the frames went through (grasp_daemon.sim.sensors)
 
 
 def judge_scene_spec(scenario: Scenario, object_spec: str, scene_seed: int, camera: CameraSpec) -> SceneSpec:
@@ -174,8 +176,10 @@ def make_stages(segmenter_names: list[str], config: "DaemonConfig") -> tuple[dic
 
 
 def judge(segmenters: dict[str, Segmenter], make_background: Callable[[], BackgroundModel], scenario: Scenario,
-          object_spec: str, scenes: int, seed: int, width: int, height: int, progress: bool = False) -> JudgeReport:
-    """Run every segmenter on the same ``scenes`` frames of a scenario and score them."""
+          object_spec: str, scenes: int, seed: int, width: int, height: int, progress: bool = False,
+          sensor: str = DEFAULT_SENSOR) -> JudgeReport:
+    """Run every segmenter on the same ``scenes`` frames of a scenario and score them (the frames through
+    the depth sensor model ``sensor``; the true masks are the scene's)."""
     camera = CameraSpec(width=width, height=height)
     min_visible = max(1, round(MIN_VISIBLE_PIXELS * width * height / (640 * 480)))
     scores: dict[str, list[ObjectScore]] = {name: [] for name in segmenters}
@@ -189,7 +193,7 @@ def judge(segmenters: dict[str, Segmenter], make_background: Callable[[], Backgr
 
         iterator = tqdm(seeds, desc=f"judge {scenario}", unit="scene")
     for scene_seed in iterator:
-        frames = _render(judge_scene_spec(scenario, object_spec, scene_seed, camera))
+        frames = _render(judge_scene_spec(scenario, object_spec, scene_seed, camera), command_sensor(sensor, width, height))
         background = make_background()
         background.apply(frames.background)
         started = time.process_time()
@@ -211,12 +215,13 @@ def judge(segmenters: dict[str, Segmenter], make_background: Callable[[], Backgr
         height=height,
         background_latency_ms=_percentiles(np.asarray(background_ms)),
         segmenters=[summarise(name, scores[name], latencies[name], segment_counts[name]) for name in segmenters],
+        sensor=sensor,
     )
 
 
 def format_report(report: JudgeReport) -> str:
     lines = [
-        f"scenario {report.scenario}: {report.scenes} scenes of {report.object_spec}, {report.width}x{report.height}, "
+        f"scenario {report.scenario}: {report.scenes} scenes of {report.object_spec}, {report.width}x{report.height}, {report.sensor} sensor, "
         f"seed {report.seed}; background p50 {report.background_latency_ms['p50']:.1f} ms CPU",
         f"{'segmenter':<12}{'objects':>8}{'recall':>8}{'95% CI':>16}{'over':>6}{'under':>7}{'seg/frame':>10}"
         f"{'p50 ms':>9}{'p95 ms':>9}",
@@ -231,11 +236,13 @@ def format_report(report: JudgeReport) -> str:
     return "\n".join(lines)
 
 
-def _render(spec: SceneSpec) -> _Frames:
-    """The scene's empty-table and object frames, through the wire format as the daemon gets them."""
+def _render(spec: SceneSpec, sensor: SensorSpec | None) -> _Frames:
+    """The scene's empty-table and object frames (through ``sensor``, None: exact), through the wire format as
+    the daemon gets them."""
     with TabletopScene(spec) as scene:
-        background = decode_frame(frame_payload(scene.render_background(), 0, 0, "16UC1", True, None))
-        rendering = scene.render()
+        background = decode_frame(frame_payload(scene.render_background(sensor, frame_rng(spec.seed, 0)), 0, 0, "16UC1",
+                                                True, None))
+        rendering = scene.render(sensor, frame_rng(spec.seed, 1))
         frame = decode_frame(frame_payload(rendering, 1, 0, "16UC1", False, None))
     return _Frames(spec.seed, background, frame, rendering.labels, rendering.object_names)
 
