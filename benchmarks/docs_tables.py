@@ -473,6 +473,45 @@ def judge(runs: Runs) -> str:
     return comparison_markdown(with_ceiling(reports)).rstrip()
 
 
+CELLS = {"ideal": "ideal", "stereo": "stereo sensor", "stereo-calibration": "stereo, told 3 mm / 0.5° off",
+         "calibration3": "told 3 mm / 0.5° off", "calibration5": "told 5 mm / 1.0° off"}
+
+
+def judge_cells(runs: Runs) -> str:
+    """The judge across cells: each policy's first attempt per object in each cell (run DETECTOR.CELL),
+    scenario by scenario, and what share of its ideal-cell rate each other cell keeps."""
+    from grasp_daemon.sim.benchmark import BenchmarkReport
+
+    reports = {run: [BenchmarkReport.model_validate(r) for r in (figures if isinstance(figures, list) else [figures])]
+               for run, figures in runs.items()}
+    cells = list(dict.fromkeys(run.split(".", 1)[1] for run in runs))
+    detectors = list(dict.fromkeys(run.split(".", 1)[0] for run in runs))
+    scenarios = list(dict.fromkeys(r.scenario for rs in reports.values() for r in rs))
+    first = next(iter(reports.values()))[0]
+    rows = []
+    for scenario in scenarios:
+        for detector in detectors:
+            by_cell = {cell: next((r for r in reports.get(f"{detector}.{cell}", []) if r.scenario == scenario), None)
+                       for cell in cells}
+            ideal = by_cell.get("ideal")
+            row = [scenario, f"`{detector}`"]
+            for cell, report in by_cell.items():
+                if report is None:
+                    row.append("")
+                    continue
+                text = f"{percent(report.first_attempt_success_rate)} {interval(report.first_attempt_ci95)}"
+                if cell != "ideal" and ideal is not None and ideal.first_attempt_success_rate > 0:
+                    text += f"; {percent(report.first_attempt_success_rate / ideal.first_attempt_success_rate, 0)} of ideal"
+                row.append(text)
+            rows.append(row)
+    header = [f"scenario ({first.scenes} scenes, seed {first.seed}, {first.objects})", "policy",
+              *(f"{CELLS.get(cell, cell)}: first attempt [95 % CI]" for cell in cells)]
+    ranking = {cell: [r.latency_ms["ranking"].p50 for run, rs in reports.items() if run.endswith(f".{cell}")
+                      for r in rs if "ranking" in r.latency_ms] for cell in cells}
+    costs = "; ".join(f"{CELLS.get(cell, cell)} {span(values)}" for cell, values in ranking.items() if values)
+    return table(header, rows) + (f"\n\nThe robust ranking's p50 per frame, over policies and scenarios: {costs}." if costs else "")
+
+
 @dataclass(frozen=True)
 class Section:
     render: Callable[[Runs], str]
