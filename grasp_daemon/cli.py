@@ -602,6 +602,95 @@ def evaluate_sensor(sensor_name, distances, scenes, seed, object_spec, json_out,
 
 
 @main.command()
+@click.option("--mount", required=True, type=click.Choice(["to-hand", "in-hand"]),
+              help="to-hand: the camera is fixed in the cell, the gripper holds the board; "
+                   "in-hand: the camera is on the wrist, the board is fixed in the cell")
+@click.option("--robot-poses", "robot_poses", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="JSON/YAML list of base_T_gripper 4x4 (metres), one per image in name order, or of "
+                   "{image: NAME, base_T_gripper: 4x4}")
+@click.option("--images", "images_dir", default=None, type=click.Path(file_okay=False, path_type=Path),
+              help="directory of colour images, one per robot pose")
+@click.option("--intrinsics", "intrinsics_path", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="the colour camera's intrinsics: JSON/YAML with fx, fy, cx, cy (and dist), a frame header, or K")
+@click.option("--board", "board_text", default="7x5,0.04,0.03,DICT_5X5_100", show_default=True,
+              help="ChArUco board: SQUARES_XxSQUARES_Y,SQUARE_M,MARKER_M[,DICTIONARY]")
+@click.option("--method", default="best", show_default=True,
+              type=click.Choice(["best", "tsai", "park", "horaud", "andreff", "daniilidis"]),
+              help="OpenCV hand-eye method (best: the one the views agree with most), then refined")
+@click.option("--skip-missing", is_flag=True, help="leave out images in which the board is not found (default: stop)")
+@click.option("--write-config", "write_config", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="set ros2_input.camera_to_base in this config (to-hand), keeping the rest of the file")
+@click.option("--json", "json_out", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="write the solution and residuals here")
+@click.option("--sim", is_flag=True, help="check the calibration in the simulator: a rendered board, the true camera known")
+@click.option("--views", default=12, show_default=True, type=click.IntRange(3, 200), help="--sim: robot poses")
+@click.option("--seed", default=0, show_default=True, type=int, help="--sim: the poses' seed")
+@click.option("--width", default=1280, show_default=True, type=click.IntRange(64, 4096), help="--sim: image width")
+@click.option("--height", default=720, show_default=True, type=click.IntRange(64, 4096), help="--sim: image height")
+def calibrate(mount, robot_poses, images_dir, intrinsics_path, board_text, method, skip_missing, write_config,
+              json_out, sim, views, seed, width, height) -> None:
+    """Hand-eye calibration from a ChArUco board: the camera's transform and each view's residual (docs/calibration.md)."""
+    from grasp_daemon.calibration.board import BoardError, BoardSpec
+    from grasp_daemon.calibration.hand_eye import CalibrationError
+    from grasp_daemon.calibration.inputs import calibrate_from_files, format_matrix, write_camera_to_base
+
+    try:
+        board = BoardSpec.parse(board_text)
+    except BoardError as exc:
+        raise click.BadParameter(str(exc), param_hint="--board") from None
+    if write_config is not None and mount == "in-hand":
+        raise click.UsageError("--write-config: in-hand, camera_to_base changes with every robot pose "
+                               "(base_T_gripper @ gripper_T_camera); the config holds one fixed transform")
+    if sim:
+        if robot_poses or images_dir or intrinsics_path:
+            raise click.UsageError("--sim renders its own views: leave out --robot-poses, --images and --intrinsics")
+        require_simulator(f"{click.get_current_context().command_path} --sim")
+        from grasp_daemon.sim.calibration import run_sim_calibration
+
+        try:
+            result = run_sim_calibration(mount, views, seed, width, height, board=board)
+        except (BoardError, CalibrationError) as exc:
+            raise click.ClickException(str(exc)) from None
+        solution, report = result.solution, result.to_dict()
+        reprojection = dict(zip((r.view for r in solution.residuals), result.reprojection_px))
+    else:
+        missing = [name for name, value in (("--robot-poses", robot_poses), ("--images", images_dir),
+                                            ("--intrinsics", intrinsics_path)) if value is None]
+        if missing:
+            raise click.UsageError(f"missing {', '.join(missing)} (or --sim for the simulator check)")
+        try:
+            solution, detections = calibrate_from_files(
+                mount, robot_poses, images_dir, intrinsics_path, board, skip_missing, method,
+                warn=lambda message: click.echo(message, err=True))
+        except (BoardError, CalibrationError) as exc:
+            raise click.ClickException(str(exc)) from None
+        report = {"mount": mount, "board": str(board), "robot_poses": str(robot_poses), "images": str(images_dir),
+                  "reprojection_error_px": {name: d.reprojection_error_px for name, d in detections.items()},
+                  "solution": solution.to_dict()}
+        reprojection = {name: d.reprojection_error_px for name, d in detections.items()}
+    click.echo(f"{'view':<24} {'residual mm':>11} {'residual deg':>12} {'reproj px':>9}")
+    for residual in solution.residuals:
+        click.echo(f"{residual.view:<24} {residual.translation_mm:>11.2f} {residual.rotation_deg:>12.3f} "
+                   f"{reprojection.get(residual.view, float('nan')):>9.2f}")
+    click.echo(f"method {solution.method}; residual RMS {solution.rms_translation_mm:.2f} mm, "
+               f"{solution.rms_rotation_deg:.3f}°; max {solution.max_translation_mm:.2f} mm, {solution.max_rotation_deg:.3f}°")
+    if sim:
+        click.echo(f"error against the simulator's true camera: {report['translation_error_m'] * 1000:.2f} mm, "
+                   f"{report['rotation_error_deg']:.3f}° ({views} views at {width}x{height}, seed {seed})")
+    name = "camera_to_base" if mount == "to-hand" else "gripper_T_camera"
+    click.echo(f"{name}: {format_matrix(solution.camera_transform)}")
+    if write_config is not None:
+        try:
+            write_camera_to_base(write_config, solution.camera_transform)
+        except CalibrationError as exc:
+            raise click.ClickException(str(exc)) from None
+        click.echo(f"wrote ros2_input.camera_to_base into {write_config}", err=True)
+    if json_out is not None:
+        json_out.write_text(json.dumps(report, indent=2) + "\n")
+        click.echo(f"wrote {json_out}", err=True)
+
+
+@main.command()
 @click.option("--out", default="docs", show_default=True, type=click.Path(file_okay=False, path_type=Path))
 def schema(out: Path) -> None:
     """Write the JSON schemas of the published messages into OUT."""

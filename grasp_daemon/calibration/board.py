@@ -67,6 +67,11 @@ class BoardSpec:
     def size_m(self) -> tuple[float, float]:
         return self.squares_x * self.square_m, self.squares_y * self.square_m
 
+    def reference_points(self) -> np.ndarray:
+        """Nine points spanning the board (corners, edge middles, centre) in the board frame."""
+        width_m, height_m = self.size_m
+        return np.array([[x, y, 0.0] for x in (0.0, width_m / 2, width_m) for y in (0.0, height_m / 2, height_m)])
+
     def cv_board(self) -> cv2.aruco.CharucoBoard:
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_m, self.marker_m, dictionary)

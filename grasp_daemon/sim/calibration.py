@@ -198,11 +198,7 @@ def run_sim_calibration(mount: str, views: int = 12, seed: int = 0, width: int =
     names = [f"view {i}" for i in range(views)]
     detections = [detect_board(image, board, K, name=name) for image, name in zip(images, names)]
     solution = solve_hand_eye(mount, robot_poses, [d.camera_T_board for d in detections], names,
-                              board_points=_board_points(board))
+                              board_points=board.reference_points())
     return SimCalibration(mount, views, seed, width, height, board, truth, solution,
                           [d.reprojection_error_px for d in detections])
 
-
-def _board_points(board: BoardSpec) -> np.ndarray:
-    width_m, height_m = board.size_m
-    return np.array([[x, y, 0.0] for x in (0.0, width_m / 2, width_m) for y in (0.0, height_m / 2, height_m)])
