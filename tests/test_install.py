@@ -199,6 +199,7 @@ SIMULATOR_PARTS = [
     "dataset generate --objects random:0-9 --scenes 1 --out dataset",
     "check-config pybullet.yaml",
     "run --config pybullet.yaml",
+    "calibrate --sim --mount to-hand",
 ]
 
 
