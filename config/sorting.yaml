@@ -105,7 +105,8 @@ ros2_input:
   depth_topic: /camera/camera/aligned_depth_to_color/image_raw
   info_topic: /camera/camera/color/camera_info
   stamp_tolerance_s: 0.01     # color and depth stamps may differ by this much
-  camera_to_base: null        # 4x4 row-major, camera optical frame -> base (required with input: ros2)
+  camera_to_base: null        # 4x4 row-major, camera optical frame -> base (input: ros2 needs this or tf)
+  tf: null                    # or {base_frame: base_link, camera_frame: camera_color_optical_frame, topic: /tf_static}
   background_frames: 0        # the first N frames show the empty workspace (for the background model)
 
 max_poses: 10

@@ -296,8 +296,9 @@ class DaemonConfig(_Section):
 
     @model_validator(mode="after")
     def _ros2_camera_placed(self) -> "DaemonConfig":
-        if self.input == "ros2" and self.ros2_input.camera_to_base is None:
-            raise ValueError("input: ros2 needs ros2_input.camera_to_base (the camera optical frame in the base frame, 4x4)")
+        if self.input == "ros2" and self.ros2_input.camera_to_base is None and self.ros2_input.tf is None:
+            raise ValueError("input: ros2 needs ros2_input.camera_to_base (the camera optical frame in the base frame, 4x4) "
+                             "or ros2_input.tf (base_frame, camera_frame: read it from /tf_static)")
         return self
 
     @field_validator("params")

@@ -140,6 +140,7 @@ class Daemon:
         self._last_answered: float | None = None
         self._observers: list[object] = []
         self._ros2_frames = 0  # frame ids of ROS 2 input, which has none of its own
+        self._ros2_converted = 0  # ROS 2 pairs that became frames (the first background_frames are background)
         self.stalled = False
 
     @classmethod
@@ -327,7 +328,9 @@ class Daemon:
             config = self.resolved.config
             if isinstance(payload, Ros2FramePair):
                 self._ros2_frames += 1
-                frame = payload.to_frame(self._ros2_frames - 1, config.min_valid_depth, config.max_frame_pixels)
+                background = self._ros2_converted < config.ros2_input.background_frames
+                frame = payload.to_frame(self._ros2_frames - 1, config.min_valid_depth, config.max_frame_pixels, background)
+                self._ros2_converted += 1
             else:
                 frame = decode_frame(payload, config.min_valid_depth, config.max_frame_pixels)
         except FrameError as exc:

@@ -29,9 +29,9 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def write_config(path: Path, endpoint: str, **overrides) -> Path:
+def write_config(path: Path, endpoint: str, connect=(), **overrides) -> Path:
     config = yaml.safe_load(DEFAULT_CONFIG.read_text())
-    config["zenoh"] = {"mode": "peer", "listen": [endpoint], "connect": [], "multicast_scouting": False}
+    config["zenoh"] = {"mode": "peer", "listen": [endpoint], "connect": list(connect), "multicast_scouting": False}
     config.update(overrides)
     path.write_text(yaml.safe_dump(config))
     return path
@@ -101,9 +101,10 @@ def start_daemon(tmp_path):
     """Start a daemon (in a thread) on a fresh loopback port; returns a RunningDaemon."""
     started: list[tuple[RunningDaemon, threading.Thread]] = []
 
-    def start(plugins: tuple = (), **overrides) -> RunningDaemon:
+    def start(plugins: tuple = (), connect=(), **overrides) -> RunningDaemon:
+        """``connect``: endpoints the daemon connects to besides listening on its own."""
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        config_path = write_config(tmp_path / f"daemon{len(started)}.yaml", endpoint, **overrides)
+        config_path = write_config(tmp_path / f"daemon{len(started)}.yaml", endpoint, connect, **overrides)
         manager = make_plugin_manager(plugins)
         daemon = Daemon(load_and_resolve(config_path, registered_stages(manager)), config_path, manager)
         thread = threading.Thread(target=daemon.run, kwargs={"install_signal_handlers": False}, daemon=True)

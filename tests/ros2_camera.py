@@ -1,5 +1,6 @@
 """A stand-in ROS 2 camera driver: sensor_msgs Image/CameraInfo built and serialised by rosbags,
-published on rmw_zenoh's keys with the 33-byte attachment and rmw_zenoh's publisher tokens."""
+published on rmw_zenoh's keys with the 33-byte attachment and rmw_zenoh's publisher tokens; and a
+stand-in static transform broadcaster (tf2_msgs/msg/TFMessage on /tf_static, transient local)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ import time
 
 import numpy as np
 import zenoh
+import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
-from grasp_daemon.ros2.discovery import SENSOR_QOS, Ros2Node
+from grasp_daemon.ros2.discovery import RELIABLE, SENSOR_QOS, TRANSIENT_LOCAL, QosProfile, Ros2Node
 from grasp_daemon.ros2.publisher import rmw_attachment, topic_key
 from grasp_daemon.types import Frame
 
@@ -84,3 +86,50 @@ class FakeRos2Camera:
         self.put("info", camera_info_cdr(stamp, frame))
         self.put("depth", image_cdr(stamp + depth_stamp_offset_ns, depth, depth_encoding, pad_bytes, bigendian))
         self.put("color", image_cdr(stamp, np.ascontiguousarray(color), color_encoding, pad_bytes))
+
+
+# --- a static transform broadcaster (tf2_ros StaticTransformBroadcaster on rmw_zenoh) -----------------
+
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+TF_MESSAGE_TYPE = ("tf2_msgs::msg::dds_::TFMessage_", JAZZY.hash_rihs01(TF_MESSAGE))
+# StaticBroadcasterQoS: reliable, transient local, keep last 1.
+STATIC_BROADCASTER_QOS = QosProfile(reliability=RELIABLE, durability=TRANSIENT_LOCAL, depth=1)
+
+
+def transform_stamped(parent: str, child: str, translation, quaternion_xyzw, stamp_ns: int = 0):
+    types = JAZZY.types
+    x, y, z = translation
+    qx, qy, qz, qw = quaternion_xyzw
+    transform = types["geometry_msgs/msg/Transform"](
+        translation=types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+        rotation=types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
+    return types["geometry_msgs/msg/TransformStamped"](header=header(stamp_ns, parent), child_frame_id=child,
+                                                       transform=transform)
+
+
+def tf_message_cdr(transforms) -> bytes:
+    return bytes(JAZZY.serialize_cdr(JAZZY.types[TF_MESSAGE](transforms=list(transforms)), TF_MESSAGE))
+
+
+class FakeStaticBroadcaster:
+    """Publishes TFMessages on /tf_static as rmw_zenoh does for a TRANSIENT_LOCAL publisher: an
+    AdvancedPublisher with a cache of depth 1, publisher detection and sporadic heartbeats, the
+    33-byte attachment and an MP token with the static broadcaster's QoS."""
+
+    def __init__(self, session: zenoh.Session, domain_id: int = 0, node_name: str = "static_tf",
+                 topic: str = "/tf_static"):
+        self.node = Ros2Node(session, domain_id, node_name)
+        self.gid = self.node.announce_publisher(topic, TF_MESSAGE_TYPE, STATIC_BROADCASTER_QOS)
+        self.publisher = zenoh.ext.declare_advanced_publisher(
+            session, topic_key(domain_id, topic, TF_MESSAGE_TYPE), reliability=zenoh.Reliability.RELIABLE,
+            cache=zenoh.ext.CacheConfig(1), publisher_detection=True,
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=1.0))
+        self._sequence = 0
+
+    def send(self, transforms) -> None:
+        self._sequence += 1
+        self.publisher.put(tf_message_cdr(transforms), attachment=rmw_attachment(self._sequence, time.time_ns(), self.gid))
+
+    def close(self) -> None:
+        self.publisher.undeclare()
+        self.node.close()

@@ -6,7 +6,10 @@ depth ``sensor_msgs/msg/Image`` and the ``sensor_msgs/msg/CameraInfo`` topics of
 liveliness tokens, and pairs color and depth whose ``header.stamp`` differ by at most
 ``stamp_tolerance_s``.  Zenoh's thread only reads the stamps and pairs; the pipeline thread
 converts a pair (:meth:`Ros2FramePair.to_frame`) and a bad message becomes a ``bad_frame``
-error naming the topic and field, exactly like a bad native frame.
+error naming the topic and field, exactly like a bad native frame.  The camera's placement is
+either the literal ``camera_to_base`` or, with ``tf``, the transform chain from ``/tf_static``
+(tf.py); until that chain is known every pair is refused with a ``bad_frame`` naming the missing
+frames.
 """
 
 from __future__ import annotations
@@ -19,11 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grasp_daemon.protocol import FrameError, describe_validation, frame_from_images
 from grasp_daemon.ros2.discovery import Ros2Node, check_topic_name
 from grasp_daemon.ros2.messages import dds_type_name, message_type, typestore
+from grasp_daemon.ros2.tf import StaticTransformListener, TfSettings
 from grasp_daemon.types import Frame, FrameHeader, Intrinsics, check_camera_to_base
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -45,7 +49,11 @@ class Ros2InputSettings(BaseModel):
     info_topic: str = Field(default="/camera/camera/color/camera_info", description="the color camera's CameraInfo")
     stamp_tolerance_s: float = Field(default=0.01, ge=0, le=1, description="color and depth stamps may differ by this much")
     camera_to_base: list[list[float]] | None = Field(
-        default=None, description="4x4 row-major transform of the camera optical frame into the base frame (required with input: ros2)"
+        default=None, description="4x4 row-major transform of the camera optical frame into the base frame "
+        "(input: ros2 needs this or tf)"
+    )
+    tf: TfSettings | None = Field(
+        default=None, description="take camera_to_base from the transforms base_frame -> camera_frame on topic (/tf_static)"
     )
     background_frames: int = Field(default=0, ge=0, le=10000,
                                    description="the first N frames show the empty workspace (teach the background model)")
@@ -59,6 +67,12 @@ class Ros2InputSettings(BaseModel):
     @classmethod
     def _transform(cls, value: list[list[float]] | None) -> list[list[float]] | None:
         return None if value is None else check_camera_to_base(value)
+
+    @model_validator(mode="after")
+    def _one_placement(self) -> "Ros2InputSettings":
+        if self.camera_to_base is not None and self.tf is not None:
+            raise ValueError("set either camera_to_base or tf, not both (tf reads camera_to_base from /tf_static)")
+        return self
 
 
 def subscription_key(domain_id: int, topic: str, ros_type: str) -> str:
@@ -104,18 +118,26 @@ def image_pixels(image, topic: str, encodings: tuple[str, ...], frame_id: int) -
 
 @dataclass(frozen=True)
 class Ros2FramePair:
-    """A color and a depth image of one moment, with the latest CameraInfo, still as CDR."""
+    """A color and a depth image of one moment, with the latest CameraInfo, still as CDR.
+
+    ``tf`` places the camera when the settings have no literal ``camera_to_base``."""
 
     settings: Ros2InputSettings
     color: bytes
     depth: bytes
     info: bytes | None
-    background: bool = False
+    tf: StaticTransformListener | None = None
 
-    def to_frame(self, frame_id: int, min_valid_depth: float, max_frame_pixels: int) -> Frame:
+    def to_frame(self, frame_id: int, min_valid_depth: float, max_frame_pixels: int, background: bool = False) -> Frame:
         s = self.settings
         if self.info is None:
             raise FrameError(f"{s.info_topic}: no sensor_msgs/msg/CameraInfo received yet", frame_id)
+        if s.camera_to_base is not None:
+            camera_to_base = s.camera_to_base
+        elif self.tf is not None:
+            camera_to_base = self.tf.camera_to_base(frame_id)
+        else:
+            raise FrameError("ros2_input: neither camera_to_base nor tf is set", frame_id)
         color_msg = _deserialize(self.color, IMAGE_TYPE, s.color_topic, frame_id)
         depth_msg = _deserialize(self.depth, IMAGE_TYPE, s.depth_topic, frame_id)
         info = _deserialize(self.info, CAMERA_INFO_TYPE, s.info_topic, frame_id)
@@ -137,7 +159,7 @@ class Ros2FramePair:
             header = FrameHeader(frame_id=frame_id, stamp_ns=max(0, sec * 1_000_000_000 + nanosec),
                                  width=color_msg.width, height=color_msg.height, color_encoding="rgb8",
                                  depth_encoding=depth_msg.encoding, intrinsics=intrinsics,
-                                 camera_to_base=s.camera_to_base, background=self.background)
+                                 camera_to_base=camera_to_base, background=background)
         except ValidationError as exc:
             raise FrameError(f"{s.info_topic} / ros2_input: {describe_validation(exc)} (k = {k.tolist()})", frame_id) from None
         return frame_from_images(header, color, depth, min_valid_depth)
@@ -148,13 +170,14 @@ class FramePairer:
 
     Called from Zenoh's thread: it only reads stamps and swaps references."""
 
-    def __init__(self, settings: Ros2InputSettings, deliver: Callable[[Ros2FramePair], None]):
+    def __init__(self, settings: Ros2InputSettings, deliver: Callable[[Ros2FramePair], None],
+                 tf: StaticTransformListener | None = None):
         self.settings = settings
         self._deliver = deliver
+        self._tf = tf
         self._lock = threading.Lock()
         self._pending = {"color": deque(maxlen=PENDING_PER_TOPIC), "depth": deque(maxlen=PENDING_PER_TOPIC)}
         self._info: bytes | None = None
-        self._paired = 0
         self._tolerance_ns = int(settings.stamp_tolerance_s * 1e9)
 
     def on_info(self, payload: bytes) -> None:
@@ -172,9 +195,7 @@ class FramePairer:
                     self._pending[role].append((stamp, payload))
                     return
                 pair = {role: payload, other: partner}
-            background = self._paired < self.settings.background_frames
-            self._paired += 1
-        self._deliver(Ros2FramePair(self.settings, pair["color"], pair["depth"], self._info, background))
+        self._deliver(Ros2FramePair(self.settings, pair["color"], pair["depth"], self._info, self._tf))
 
     def _take_partner(self, role: str, stamp: int) -> bytes | None:
         """The pending image of ``role`` closest in time within tolerance; it and older ones leave the queue."""
@@ -189,11 +210,13 @@ class FramePairer:
 
 
 class Ros2CameraInput:
-    """Subscribes to the camera topics on a session and hands each stamp-matched pair to ``deliver``."""
+    """Subscribes to the camera topics (and, with ``tf``, the TFMessage topic) on a session and
+    hands each stamp-matched pair to ``deliver``."""
 
     def __init__(self, session: zenoh.Session, node: Ros2Node, domain_id: int, settings: Ros2InputSettings,
                  deliver: Callable[[Ros2FramePair], None]):
-        self.pairer = FramePairer(settings, deliver)
+        self.tf = None if settings.tf is None else StaticTransformListener(session, node, domain_id, settings.tf)
+        self.pairer = FramePairer(settings, deliver, self.tf)
         topics = {"color": (settings.color_topic, IMAGE_TYPE), "depth": (settings.depth_topic, IMAGE_TYPE),
                   "info": (settings.info_topic, CAMERA_INFO_TYPE)}
         self._subscribers = []
@@ -209,3 +232,5 @@ class Ros2CameraInput:
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self._subscribers.clear()
+        if self.tf is not None:
+            self.tf.close()
