@@ -144,6 +144,8 @@ def _expected_wheel_path(path: Path) -> str | None:
         return f"grasp_daemon/data/schemas/{Path(*relative.parts[2:]).as_posix()}"
     if relative.parts[:3] == ("ros2", "grasp_daemon_msgs", "msg") and path.suffix == ".msg":
         return f"grasp_daemon/data/ros2_msgs/{Path(*relative.parts[3:]).as_posix()}"
+    if relative.parts[:2] == ("ros2", "launch") and path.name.endswith(".launch.py"):
+        return f"grasp_daemon/data/ros2_launch/{Path(*relative.parts[2:]).as_posix()}"
     return None
 
 
