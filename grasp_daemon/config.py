@@ -230,11 +230,15 @@ def _expand_name(data: Any) -> Any:
     name = data.get("name", DEFAULT_NAME)
     if not isinstance(name, str) or not ROS_NAME.fullmatch(name):
         return data  # the name field's own check reports it
+    def replaced(value: Any) -> Any:  # strings, also inside nested sections such as ros2_input.tf
+        if isinstance(value, str):
+            return value.replace(NAME_PLACEHOLDER, name)
+        return {field: replaced(item) for field, item in value.items()} if isinstance(value, dict) else value
+
     expanded = dict(data)
     for section in ("keys", "ros2", "ros2_input"):
         if isinstance(data.get(section), dict):
-            expanded[section] = {field: value.replace(NAME_PLACEHOLDER, name) if isinstance(value, str) else value
-                                 for field, value in data[section].items()}
+            expanded[section] = replaced(data[section])
     return expanded
 
 

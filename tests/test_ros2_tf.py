@@ -189,3 +189,6 @@ def test_tf_and_camera_to_base_are_one_or_the_other(tmp_path):
                                       ros2_input={"tf": {"camera_frame": "/camera_color_optical_frame"}}))
     assert config.ros2_input.tf.camera_frame == "camera_color_optical_frame"  # a leading slash dropped, as tf2 does
     assert (config.ros2_input.tf.base_frame, config.ros2_input.tf.topic) == ("base_link", "/tf_static")
+    named = load_config(write_config(tmp_path / "named.yaml", endpoint, name="cam_left", input="ros2",
+                                     ros2_input={"tf": {"camera_frame": "{name}_color_optical_frame"}}))
+    assert named.ros2_input.tf.camera_frame == "cam_left_color_optical_frame"  # {name} as in the other topics
