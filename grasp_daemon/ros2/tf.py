@@ -96,9 +96,6 @@ class TransformTree:
     def __init__(self) -> None:
         self._edges: dict[str, Edge] = {}
 
-    def __len__(self) -> int:
-        return len(self._edges)
-
     def set(self, parent: str, child: str, matrix: np.ndarray) -> None:
         self._edges[child.lstrip("/")] = Edge(parent.lstrip("/"), matrix)
 
@@ -190,7 +187,6 @@ class StaticTransforms:
             if self._problem is not None:
                 reason += f"; {self._problem}"
         raise FrameError(f"ros2_input.tf: {wanted}: {reason}", frame_id)
-
 
 
 class StaticTransformListener(StaticTransforms):
