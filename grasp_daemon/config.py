@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from grasp_daemon.grasp_filter import GraspFilterConfig
 from grasp_daemon.grasping.robustness import RobustnessSettings
 from grasp_daemon.perception.depth_filter import DepthFilterSettings
+from grasp_daemon.cameras.realsense import RealSenseSettings
 from grasp_daemon.install.extras import missing_extra_message
 from grasp_daemon.plugins import RegisteredStage, unavailable_hint
 from grasp_daemon.protocol import DEFAULT_MAX_FRAME_PIXELS, DEFAULT_MIN_VALID_DEPTH
@@ -260,10 +261,12 @@ class DaemonConfig(_Section):
         default=RobustnessSettings(), description="every detector's poses ranked by robust quality (docs/robustness.md)")
     ros2: Ros2Settings = Ros2Settings()
     foxglove: FoxgloveSettings = FoxgloveSettings()
-    input: Literal["native", "ros2"] = Field(
-        default="native", description="native: frames on keys.frames (docs/protocol.md); ros2: ros2_input's camera topics"
+    input: Literal["native", "ros2", "realsense"] = Field(
+        default="native", description="native: frames on keys.frames (docs/protocol.md); ros2: ros2_input's camera topics; "
+        "realsense: a RealSense camera or recording read directly (docs/realsense.md)"
     )
     ros2_input: Ros2InputSettings = Ros2InputSettings()
+    realsense: RealSenseSettings = Field(default=RealSenseSettings(), description="input: realsense (docs/realsense.md)")
     max_poses: int = Field(default=10, ge=1, le=1000, description="poses published per frame, best first")
     status_period_s: float = Field(default=1.0, gt=0, le=60)
     frame_deadline_s: float = Field(
@@ -298,6 +301,12 @@ class DaemonConfig(_Section):
     def _ros2_camera_placed(self) -> "DaemonConfig":
         if self.input == "ros2" and self.ros2_input.camera_to_base is None:
             raise ValueError("input: ros2 needs ros2_input.camera_to_base (the camera optical frame in the base frame, 4x4)")
+        if self.input == "realsense":
+            if self.realsense.camera_to_base is None:
+                raise ValueError("input: realsense needs realsense.camera_to_base (the camera optical frame in the base "
+                                 "frame, 4x4)")
+            if importlib.util.find_spec("pyrealsense2") is None:
+                raise ValueError(missing_extra_message("input: realsense", "pyrealsense2"))
         return self
 
     @field_validator("params")

@@ -26,6 +26,7 @@ import pluggy
 import zenoh
 
 from grasp_daemon import __version__
+from grasp_daemon.cameras.realsense import RealSenseFrame, RealSenseInput
 from grasp_daemon.config import ConfigError, ResolvedConfig, load_and_resolve
 from grasp_daemon.pipeline import TIMED_STAGES, Pipeline, StageFailure, stage_in_progress
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
@@ -42,7 +43,8 @@ from grasp_daemon.types import DaemonStatus, ErrorReport, PipelineResult, StageL
 log = logging.getLogger("grasp_daemon")
 
 LATENCY_WINDOW = 500  # frames kept for the status percentiles
-RESTART_ONLY_SETTINGS = ("name", "zenoh", "keys", "status_period_s", "ros2", "input", "ros2_input", "foxglove")  # bound to the session
+RESTART_ONLY_SETTINGS = ("name", "zenoh", "keys", "status_period_s", "ros2", "input", "ros2_input", "realsense",
+                         "foxglove")  # bound to the session
 SUPERVISE_PERIOD_S = 0.1
 # On stop, how long the pipeline thread may take to finish its frame before the session is
 # closed under it: SIGTERM must end the process within 2 s (the unit's TimeoutStopSec is 5 s).
@@ -50,6 +52,7 @@ STOP_GRACE_S = 0.3
 # A last resort after SIGTERM: whatever still blocks the orderly stop (a Zenoh session closing under
 # a stage that never returns, interpreter teardown), the process ends this long after the signal.
 EXIT_DEADLINE_S = 1.5
+InputFrame = bytes | Ros2FramePair | RealSenseFrame  # what the frame sources put in the mailbox
 
 
 def _exit_now() -> None:
@@ -59,8 +62,8 @@ def _exit_now() -> None:
 
 
 class LatestFrame:
-    """A one-slot mailbox: keeps only the newest frame (a native payload or a ROS 2 image pair)
-    and counts the ones it replaced.
+    """A one-slot mailbox: keeps only the newest frame (a native payload, a ROS 2 image pair or a
+    RealSense frame) and counts the ones it replaced.
 
     Zenoh's ``RingChannel(1)`` keeps the latest too, but cannot say how many it
     dropped; the status needs that number.
@@ -68,29 +71,37 @@ class LatestFrame:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._payload: bytes | Ros2FramePair | None = None
+        self._payload: InputFrame | None = None
         self._arrived = threading.Event()
+        self._empty = threading.Event()
+        self._empty.set()
         self.received = 0
         self.dropped = 0
 
     def offer(self, sample: zenoh.Sample) -> None:
         self.offer_payload(sample.payload.to_bytes())
 
-    def offer_payload(self, payload: bytes | Ros2FramePair) -> None:
+    def offer_payload(self, payload: InputFrame) -> None:
         with self._lock:
             self.received += 1
             if self._payload is not None:
                 self.dropped += 1
             self._payload = payload
+            self._empty.clear()
         self._arrived.set()
 
-    def take(self, timeout: float) -> bytes | Ros2FramePair | None:
+    def take(self, timeout: float) -> InputFrame | None:
         if not self._arrived.wait(timeout):
             return None
         with self._lock:
             payload, self._payload = self._payload, None
             self._arrived.clear()
+            self._empty.set()
         return payload
+
+    def wait_taken(self, timeout: float) -> bool:
+        """True once the slot is empty (the pipeline took the last frame), False after ``timeout``."""
+        return self._empty.wait(timeout)
 
 
 class LatencyStats:
@@ -139,7 +150,8 @@ class Daemon:
         self._frame_in_progress: int | None = None
         self._last_answered: float | None = None
         self._observers: list[object] = []
-        self._ros2_frames = 0  # frame ids of ROS 2 input, which has none of its own
+        self._input_frames = 0  # frame ids of ROS 2 and RealSense input, which have none of their own
+        self._camera: Ros2CameraInput | RealSenseInput | None = None
         self.stalled = False
 
     @classmethod
@@ -166,7 +178,7 @@ class Daemon:
             self._worker.start()
             self.notifier.ready(f"grasp-daemon {__version__}: detector {self.pipeline.detector_name}")
             self._ready.set()
-            log.info("ready: listening on %s, detector %s", self.keys.frames, self.pipeline.detector_name)
+            log.info("ready: %s, detector %s", self._input_description(), self.pipeline.detector_name)
             while True:
                 try:
                     self._supervise()
@@ -277,8 +289,21 @@ class Daemon:
         if config.input == "ros2":
             self._camera = Ros2CameraInput(self._session, ros2_node, config.ros2.domain_id, config.ros2_input,
                                            self.inbox.offer_payload)
+        elif config.input == "realsense":
+            self._camera = RealSenseInput(
+                config.realsense, self.inbox.offer_payload, wait_taken=self.inbox.wait_taken,
+                report=lambda message: self._report("input_unavailable", None, "realsense input", message))
+            self._camera.start()
         else:
             self._subscriber = self._session.declare_subscriber(config.keys.frames, self.inbox.offer)
+
+    def _input_description(self) -> str:
+        config = self.resolved.config
+        if config.input == "ros2":
+            return f"ROS 2 camera topics {config.ros2_input.color_topic}, {config.ros2_input.depth_topic}"
+        if config.input == "realsense":
+            return f"reading {config.realsense.source}"
+        return f"listening on {self.keys.frames}"
 
     def _start_observers(self) -> None:
         for observers in self.plugin_manager.hook.grasp_daemon_observers(config=self.resolved.config):
@@ -314,6 +339,8 @@ class Daemon:
         else:  # closing an executor under a running stage could crash it; the process ends anyway
             current = stage_in_progress(self._worker)
             log.warning("a stage (%s) was still running at stop; pipeline not closed", current[0] if current else "daemon")
+        if isinstance(self._camera, RealSenseInput):
+            self._camera.close()
         self._stop_observers()
         if self._session is not None:
             # Closing the session undeclares everything declared on it.
@@ -322,12 +349,12 @@ class Daemon:
 
     # --- processing ------------------------------------------------------------------------
 
-    def _handle(self, payload: bytes | Ros2FramePair) -> None:
+    def _handle(self, payload: InputFrame) -> None:
         try:
             config = self.resolved.config
-            if isinstance(payload, Ros2FramePair):
-                self._ros2_frames += 1
-                frame = payload.to_frame(self._ros2_frames - 1, config.min_valid_depth, config.max_frame_pixels)
+            if isinstance(payload, (Ros2FramePair, RealSenseFrame)):
+                self._input_frames += 1
+                frame = payload.to_frame(self._input_frames - 1, config.min_valid_depth, config.max_frame_pixels)
             else:
                 frame = decode_frame(payload, config.min_valid_depth, config.max_frame_pixels)
         except FrameError as exc:

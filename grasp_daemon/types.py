@@ -476,7 +476,7 @@ class DaemonStatus(_Strict):
 class ErrorReport(_Strict):
     """Published on ``grasp_daemon/errors`` for every rejected frame or failed stage."""
 
-    kind: Literal["bad_frame", "stage_failed", "stage_timeout", "config_rejected", "executor_failed"]
+    kind: Literal["bad_frame", "stage_failed", "stage_timeout", "config_rejected", "executor_failed", "input_unavailable"]
     frame_id: int | None = Field(description="id of the frame, when it could be read")
     stage: str | None = None
     message: str

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import queue
 import socket
@@ -125,12 +126,16 @@ def start_daemon(tmp_path):
 SIM_SKIP_REASON = "simulator test: pybullet is not installed here (grasp-daemon[sim]; it has no wheel for Python 3.12+)"
 
 
+REALSENSE_SKIP_REASON = "RealSense test: pyrealsense2 is not installed here (grasp-daemon[realsense])"
+
+
 def pytest_collection_modifyitems(config, items):
-    if simulator_available():
-        return
+    realsense = importlib.util.find_spec("pyrealsense2") is not None
     for item in items:
-        if item.get_closest_marker("sim"):
+        if item.get_closest_marker("sim") and not simulator_available():
             item.add_marker(pytest.mark.skip(reason=SIM_SKIP_REASON))
+        if item.get_closest_marker("realsense") and not realsense:
+            item.add_marker(pytest.mark.skip(reason=REALSENSE_SKIP_REASON))
 
 
 @pytest.hookimpl(wrapper=True)

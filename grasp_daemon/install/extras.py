@@ -5,6 +5,7 @@ the simulator (``grasp_daemon.sim``, the ``pybullet`` executor, ``sim-camera``,
 ``benchmark``, ``dataset``, ``demo``) needs pybullet, installed by ``grasp-daemon[sim]``.
 pybullet publishes wheels only up to Python 3.11, so on a newer Python the extra leaves
 it out (pyproject's marker) and the message here says what to do instead.
+``input: realsense`` needs pyrealsense2, installed by ``grasp-daemon[realsense]``.
 """
 
 from __future__ import annotations
@@ -14,8 +15,10 @@ import sys
 
 SIM_EXTRA = "sim"
 FOXGLOVE_EXTRA = "foxglove"
+REALSENSE_EXTRA = "realsense"
 # top-level module -> the extra that installs it
-OPTIONAL_MODULES: dict[str, str] = {"pybullet": SIM_EXTRA, "pybullet_data": SIM_EXTRA, "foxglove": FOXGLOVE_EXTRA}
+OPTIONAL_MODULES: dict[str, str] = {"pybullet": SIM_EXTRA, "pybullet_data": SIM_EXTRA, "foxglove": FOXGLOVE_EXTRA,
+                                   "pyrealsense2": REALSENSE_EXTRA}
 # the newest Python that pybullet publishes wheels for
 PYBULLET_WHEELS_UP_TO = (3, 11)
 
@@ -41,6 +44,9 @@ def missing_extra_message(what: str, module: str) -> str:
             f"pip install 'grasp-daemon[{extra}]', or build it here with pip install pybullet "
             "(a long source build that needs a C++ compiler)"
         )
+    if module == "pyrealsense2":
+        message += (" (Intel publishes pyrealsense2 wheels for Linux x86_64 on Python 3.11-3.13; elsewhere build "
+                    "librealsense with -DBUILD_PYTHON_BINDINGS=ON)")
     return message
 
 
