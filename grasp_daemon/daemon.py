@@ -421,6 +421,7 @@ class Daemon:
             errors=self.errors,
             detector=self.pipeline.detector_name,
             latency=self.latency.summary(),
+            input_problem=self._camera.problem if isinstance(self._camera, RealSenseInput) else None,
         )
 
     def _status_loop(self) -> None:

@@ -471,6 +471,9 @@ class DaemonStatus(_Strict):
     errors: int
     detector: str
     latency: dict[str, StageLatency]
+    input_problem: str | None = Field(
+        default=None, description="why the frame source gives no frames now (input: realsense: a missing camera or "
+        "recording, retried); null while it works")
 
 
 class ErrorReport(_Strict):

@@ -185,7 +185,7 @@ class RealSenseInput:
         self._wait_taken = wait_taken
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._last_problem: str | None = None
+        self.problem: str | None = None  # the current one, reported once; None while frames flow
         self.frames = 0  # delivered so far (background_frames counts these)
         self.opened = 0  # successful starts (a retry that worked adds one)
         self.finished = False  # a recording without repeat has been played to its end
@@ -219,14 +219,14 @@ class RealSenseInput:
             self._stop.wait(self.settings.retry_period_s)
 
     def _problem(self, message: str) -> None:
-        if message != self._last_problem:
-            self._last_problem = message
+        if message != self.problem:
+            self.problem = message
             self._report(f"{message}; retrying every {self.settings.retry_period_s:g} s")
 
     def _recovered(self) -> None:
-        if self._last_problem is not None:
+        if self.problem is not None:
             log.info("%s: frames again", self.settings.source)
-            self._last_problem = None
+            self.problem = None
 
     def _stream(self, rs: Any) -> None:
         s = self.settings
@@ -280,10 +280,15 @@ class RealSenseInput:
             config.enable_device_from_file(str(path), repeat_playback=s.playback.repeat)
             # a recording has the streams it has: take them as recorded
         else:
-            if s.serial is not None:
-                config.enable_device(s.serial)
-            elif len(rs.context().query_devices()) == 0:
+            # Asked first: pipeline.start() waits 15 s for a missing device, holding Python's GIL throughout.
+            serials = [device.get_info(rs.camera_info.serial_number) for device in rs.context().query_devices()]
+            if not serials:
                 raise SourceUnavailable(f"{s.source}: no RealSense device connected (check the USB cable and the udev rules)")
+            if s.serial is not None:
+                if s.serial not in serials:
+                    raise SourceUnavailable(f"{s.source}: no device with this serial is connected (connected: "
+                                            f"{', '.join(serials)}; rs-enumerate-devices lists them)")
+                config.enable_device(s.serial)
             d, c = s.depth_mode, s.color_mode
             config.enable_stream(rs.stream.depth, d.width, d.height, rs.format.z16, d.fps)
             config.enable_stream(rs.stream.color, c.width, c.height, getattr(rs.format, c.format), c.fps)
