@@ -64,13 +64,51 @@ def test_recording_played_by_the_daemon_gives_poses_on_the_boxes(start_daemon, r
     assert status["errors"] == 0
 
 
+class Frames:
+    """The header of every frame the daemon processed."""
+
+    def __init__(self):
+        self.headers = []
+
+    @hookimpl
+    def grasp_daemon_frame_processed(self, result):
+        self.headers.append(result.frame.header)
+
+
 @pytest.mark.realsense
 def test_post_processing_filters_run_and_the_poses_stay_on_the_boxes(start_daemon, recording):
+    """Colour aligned to the decimated depth: half-size frames in the decimated stream's intrinsics."""
     path, frames = recording
     filters = {"decimation": {"magnitude": 2}, "spatial": {}, "temporal": {}, "hole_filling": {"mode": 1}}
-    running = start_daemon(**realsense_config(frames[0].header.camera_to_base, post_processing=filters,
-                                              playback={"file": str(path), "repeat": True, "real_time": False}))
+    seen = Frames()
+    running = start_daemon((seen,), **realsense_config(frames[0].header.camera_to_base, post_processing=filters,
+                                                       align_to_color=False,
+                                                       playback={"file": str(path), "repeat": True, "real_time": False}))
     assert_poses_on_the_graspable_boxes(running.grasps.next(timeout=30, where=lambda m: m["poses"]))
+    header, full = seen.headers[-1], frames[0].header
+    assert (header.width, header.height) == (full.width // 2, full.height // 2)
+    assert header.intrinsics.fx == pytest.approx(full.intrinsics.fx / 2, rel=0.01)
+
+
+@pytest.mark.realsense
+def test_the_sdk_filters_are_chained_in_the_sdk_order_with_their_options():
+    import pyrealsense2 as rs
+
+    from grasp_daemon.cameras.realsense import PostProcessingSettings, depth_filters
+
+    settings = PostProcessingSettings.model_validate({
+        "decimation": {"magnitude": 3}, "spatial": {"smooth_alpha": 0.3, "holes_fill": 2},
+        "temporal": {"persistence": 5}, "hole_filling": {"mode": 2}})
+    chain = depth_filters(rs, settings)
+    assert [type(block).__name__ for block in chain] == [
+        "decimation_filter", "disparity_transform", "spatial_filter", "temporal_filter", "disparity_transform",
+        "hole_filling_filter"]
+    assert chain[0].get_option(rs.option.filter_magnitude) == 3
+    assert chain[2].get_option(rs.option.filter_smooth_alpha) == pytest.approx(0.3)
+    assert chain[2].get_option(rs.option.holes_fill) == 2
+    assert chain[3].get_option(rs.option.holes_fill) == 5
+    assert chain[5].get_option(rs.option.holes_fill) == 2
+    assert depth_filters(rs, PostProcessingSettings()) == []
 
 
 class Reports:
