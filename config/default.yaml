@@ -74,8 +74,9 @@ ros2:
   best_topic: /grasp_daemon/best_grasp      # geometry_msgs/msg/PoseStamped
   frame_id: base_link
 
-# Where frames come from: native (keys.frames, docs/protocol.md) or ros2 (a ROS 2 camera driver
-# over rmw_zenoh: color Image, depth Image registered to color, CameraInfo; see docs/ros2.md).
+# Where frames come from: native (keys.frames, docs/protocol.md), ros2 (a ROS 2 camera driver
+# over rmw_zenoh: color Image, depth Image registered to color, CameraInfo; see docs/ros2.md) or
+# realsense (a RealSense camera or recording read directly, grasp-daemon[realsense]; docs/realsense.md).
 input: native
 ros2_input:
   color_topic: /camera/camera/color/image_raw
@@ -84,6 +85,16 @@ ros2_input:
   stamp_tolerance_s: 0.01     # color and depth stamps may differ by this much
   camera_to_base: null        # 4x4 row-major, camera optical frame -> base (required with input: ros2)
   background_frames: 0        # the first N frames show the empty workspace (for the background model)
+realsense:
+  serial: null                # null: the first device found
+  depth_mode: {width: 848, height: 480, fps: 30}
+  color_mode: {width: 848, height: 480, fps: 30, format: rgb8}
+  align_to_color: true        # depth aligned to colour (the colour camera's intrinsics); false: colour to depth
+  playback: null              # {file: recording.bag, repeat: false, real_time: true} instead of a device
+  post_processing: {}         # the SDK's filters: decimation, spatial, temporal, hole_filling (docs/realsense.md)
+  camera_to_base: null        # 4x4 row-major, camera optical frame -> base (required with input: realsense)
+  background_frames: 0
+  retry_period_s: 2.0         # a missing camera or recording is tried again this often
 
 # Depth pre-processing before the background stage, after librealsense's post-processing chain
 # (spatial edge-preserving, temporal, hole filling; docs/perception/depth_filter.md). Off: the

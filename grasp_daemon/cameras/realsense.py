@@ -9,8 +9,8 @@ same depth rules as every other frame.
 
 A camera that is missing, unplugged or silent, and a recording that cannot be opened, is one
 ``report`` (one log line, one ``input_unavailable`` error) naming the serial or the file and the
-problem; the thread then retries every ``retry_period_s`` without reporting the same problem again,
-and logs once when frames flow again.
+problem; the thread then retries every ``retry_period_s`` without reporting again until frames have
+flowed (``problem`` holds the latest reason meanwhile), and logs once when they do.
 
 pyrealsense2 is imported here only, when the reader starts: the core imports without it.
 """
@@ -172,7 +172,7 @@ class SourceUnavailable(Exception):
 class RealSenseInput:
     """Reads frames on its own thread until :meth:`close`; hands each to ``deliver``.
 
-    ``report(message)`` is called once per distinct problem; ``wait_taken(timeout)`` (playback with
+    ``report(message)`` is called once per outage; ``wait_taken(timeout)`` (playback with
     ``real_time: false``) blocks until the pipeline took the last delivered frame."""
 
     def __init__(self, settings: RealSenseSettings, deliver: Callable[[RealSenseFrame], None],
@@ -219,8 +219,9 @@ class RealSenseInput:
             self._stop.wait(self.settings.retry_period_s)
 
     def _problem(self, message: str) -> None:
-        if message != self.problem:
-            self.problem = message
+        """One report per outage (the status shows the latest problem while it lasts)."""
+        reported, self.problem = self.problem is not None, message
+        if not reported:
             self._report(f"{message}; retrying every {self.settings.retry_period_s:g} s")
 
     def _recovered(self) -> None:
