@@ -213,6 +213,7 @@ def test_realsense_settings_are_checked():
         DaemonConfig.model_validate({"input": "realsense"})
     with pytest.raises(ValidationError, match="serial"):
         DaemonConfig.model_validate({"realsense": {"serial": "1", "playback": {"file": "x.bag"}}})
+    assert DaemonConfig.model_validate({"realsense": {"serial": 123456789012}}).realsense.serial == "123456789012"
     with pytest.raises(ValidationError, match="magnitude"):
         DaemonConfig.model_validate({"realsense": {"post_processing": {"decimation": {"magnitude": 9}}}})
     with pytest.raises(ValidationError, match="extra"):

@@ -119,6 +119,12 @@ class RealSenseSettings(_Settings):
     def _transform(cls, value: list[list[float]] | None) -> list[list[float]] | None:
         return None if value is None else check_camera_to_base(value)
 
+    @field_validator("serial", mode="before")
+    @classmethod
+    def _serial_digits(cls, value: Any) -> Any:
+        """YAML reads an unquoted serial as a number; it means the same digits."""
+        return str(value) if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else value
+
     @model_validator(mode="after")
     def _device_or_file(self) -> "RealSenseSettings":
         if self.playback is not None and self.serial is not None:
