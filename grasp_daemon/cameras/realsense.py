@@ -271,6 +271,7 @@ class RealSenseInput:
                 if playback is not None and not s.playback.real_time and self._wait_taken is not None:
                     while not self._stop.is_set() and not self._wait_taken(0.2):
                         pass
+                    last_frame = time.monotonic()  # waiting for the pipeline is not the camera's silence
         finally:
             try:
                 pipeline.stop()
