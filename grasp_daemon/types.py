@@ -471,12 +471,15 @@ class DaemonStatus(_Strict):
     errors: int
     detector: str
     latency: dict[str, StageLatency]
+    input_problem: str | None = Field(
+        default=None, description="why the frame source gives no frames now (input: realsense: a missing camera or "
+        "recording, retried); null while it works")
 
 
 class ErrorReport(_Strict):
     """Published on ``grasp_daemon/errors`` for every rejected frame or failed stage."""
 
-    kind: Literal["bad_frame", "stage_failed", "stage_timeout", "config_rejected", "executor_failed"]
+    kind: Literal["bad_frame", "stage_failed", "stage_timeout", "config_rejected", "executor_failed", "input_unavailable"]
     frame_id: int | None = Field(description="id of the frame, when it could be read")
     stage: str | None = None
     message: str
