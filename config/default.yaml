@@ -99,7 +99,8 @@ realsense:
 
 # Depth pre-processing before the background stage, after librealsense's post-processing chain
 # (spatial edge-preserving, temporal, hole filling; docs/perception/depth_filter.md). Off: the
-# stages get the frames as decoded.
+# stages get the frames as decoded. On, it cleans the segmentation of noisy depth but costs grasps
+# (the judge: agile 86.6 -> 73.6 % first attempt in the ideal cell); measure before turning it on.
 depth_filter:
   enabled: false
 
