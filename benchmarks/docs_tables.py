@@ -236,7 +236,8 @@ def segmentation_eval(runs: Runs) -> str:
         best = max(score["object_recall"] for score in f["segmenters"])
         for score in f["segmenters"]:
             recall = percent(score["object_recall"])
-            rows.append([f"`{f['scenario']}`", f"`{score['segmenter']}`", score["objects"],
+            scene = f"`{f['scenario']}`" + ("" if f.get("sensor", "ideal") == "ideal" else f", {f['sensor']} sensor")
+            rows.append([scene, f"`{score['segmenter']}`", score["objects"],
                          f"{bold(recall) if score['object_recall'] == best else recall} {interval(score['object_recall_ci95'])}",
                          score["over_segmented"], score["under_segmented"], f"{score['segments_per_frame']:.2f}"])
     return table([f"judge preset (seed {first['seed']}, {first['width']}×{first['height']})", "segmenter", "objects",
@@ -538,6 +539,10 @@ SECTIONS: dict[str, Section] = {
     "grasp-cost": Section(single(grasp_cost)),
     "sensor-cost": Section(sensor_cost, ("stereo",)),
     "depth-filter-cost": Section(single(depth_filter_cost)),
+    "cells": Section(judge_cells, tuple(f"{detector}.{cell}" for detector in ("rectangle", "haf", "agile")
+                                        for cell in ("ideal", "stereo", "stereo-calibration"))),
+    "heldout": Section(judge_cells, ("agile.ideal", "agile.calibration3", "agile.calibration5", "agile.stereo")),
+    "segmentation-held-out": Section(segmentation_eval, ("ideal", "stereo")),
     "dataset-speed": Section(single(dataset_speed)),
     "gate-fuzz": Section(gate_fuzz, ("seed0", "seed1")),
     "soak": Section(soak, ("fuzz-seed0", "fuzz-seed1", "soak", "faults")),

@@ -61,7 +61,7 @@ gripper:                 # detectors and the grasp filter respect these
     translation_m: 0.0   # a careful ChArUco hand-eye calibration: 0.002, a quick one: 0.003
     rotation_deg: 0.0    # careful: 0.2, quick: 0.5 (at 0.6 m from the camera 0.5° moves a grasp 5 mm)
 
-# Every detector's poses, before the grasp filter: each pose's score times its robust quality, the
+# Every detector's poses, after the grasp filter: each pose's score times its robust quality, the
 # share of pose perturbations (gripper.pose_uncertainty) under which the hand gets in without
 # touching anything and closes on its object (docs/robustness.md); openings grow by the uncertainty.
 ranking:

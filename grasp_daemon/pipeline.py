@@ -25,7 +25,7 @@ from grasp_daemon.stages import (
 )
 from grasp_daemon.types import DetectionInput, ForegroundMask, Frame, GraspMessage, GraspPose, PipelineResult, SegmentClass
 
-TIMED_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "ranking", "filter", "executor")
+TIMED_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "filter", "ranking", "executor")
 
 
 class StageFailure(Exception):
@@ -75,7 +75,7 @@ class Pipeline:
         self.executor.close()
 
     def perceive(self, frame: Frame) -> PipelineResult:
-        """Depth filter (when configured), background, segmentation, detector, robust ranking and filter:
+        """Depth filter (when configured), background, segmentation, detector, filter and robust ranking:
         the poses to publish, best first.
 
         The stages see the frame without its ``scene`` (ground truth a detector must not read) and
@@ -98,10 +98,12 @@ class Pipeline:
         detection_input = DetectionInput(seen, foreground, segmentation, config.gripper.limits())
         with _Timed("detector", frame, latency):
             proposed = self.detector.detect(detection_input)
-        with _Timed("ranking", frame, latency):
-            proposed = rank_robustly(proposed, detection_input, config.ranking)
         with _Timed("filter", frame, latency):
             kept, filtered_out = self.gate.admit(with_classes(proposed, classes))
+        with _Timed("ranking", frame, latency):
+            # Well-formed poses only; the ranking widens within max_opening and scales each score by a
+            # quality in [0, 1], so what passed the gate still passes it.
+            kept = rank_robustly(kept, detection_input, config.ranking)
             # Scores are finite once through the gate, so the sort is total and the cut keeps the best.
             kept = sorted(kept, key=lambda pose: pose.score, reverse=True)[: config.max_poses]
         latency["total"] = sum(latency.values())

@@ -193,11 +193,12 @@ class ListDetectorPlugin:
 
 
 def test_pipeline_publishes_only_what_passes_the_gate_best_first(tmp_path):
+    # Tied to no segment (-1), so the robust ranking leaves the scores as they are.
     ListDetector.poses = [
-        down_pose(score=float("nan")),  # would sort anywhere and print as null
-        down_pose(score=0.2),
-        down_pose(orientation=[0.0, 0.0, 0.0, 1.0], score=5.0),
-        down_pose(score=0.9),
+        down_pose(score=float("nan"), segment_id=-1),  # would sort anywhere and print as null
+        down_pose(score=0.2, segment_id=-1),
+        down_pose(orientation=[0.0, 0.0, 0.0, 1.0], score=5.0, segment_id=-1),
+        down_pose(score=0.9, segment_id=-1),
     ]
     manager = make_plugin_manager((ListDetectorPlugin(),))
     config = write_config(tmp_path / "c.yaml", "tcp/127.0.0.1:7447", detector="list", max_poses=1)

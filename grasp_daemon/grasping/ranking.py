@@ -1,5 +1,5 @@
-"""The robust ranking every detector's poses go through before the grasp filter (``ranking`` in the
-daemon config): each pose's opening widened for the cell's pose uncertainty, its robust quality
+"""The robust ranking every detector's poses go through once past the safety gate and the grasp filter
+(``ranking`` in the daemon config): each pose's opening widened for the cell's pose uncertainty, its robust quality
 (:mod:`.robustness`) in ``extras["robust_quality"]``, and its score multiplied by that quality."""
 
 from __future__ import annotations

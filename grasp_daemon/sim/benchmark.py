@@ -63,7 +63,7 @@ from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, p
 from grasp_daemon.sim.sensors import DEFAULT_SENSOR, SENSORS, command_sensor, frame_rng
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, SceneObject, StageLatency
 
-LATENCY_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "ranking", "filter", "executor",
+LATENCY_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "filter", "ranking", "executor",
                   "total")
 DEFAULT_SCENES = 100  # a rate over ~300 objects is about ±5 points
 GRASPABLE = "graspable"  # the reference ceiling's name in comparisons
