@@ -474,8 +474,10 @@ def judge(runs: Runs) -> str:
     return comparison_markdown(with_ceiling(reports)).rstrip()
 
 
-CELLS = {"ideal": "ideal", "stereo": "stereo sensor", "stereo-calibration": "stereo, told 3 mm / 0.5° off",
-         "calibration3": "told 3 mm / 0.5° off", "calibration5": "told 5 mm / 1.0° off"}
+CELLS = {"ideal": "ideal", "stereo": "stereo sensor",
+         "stereo-calibration": "stereo, told 3 mm / 0.5° off, pose_uncertainty to match",
+         "calibration3": "told 3 mm / 0.5° off, pose_uncertainty to match",
+         "calibration5": "told 5 mm / 1.0° off, pose_uncertainty to match"}
 
 
 def judge_cells(runs: Runs) -> str:
@@ -539,8 +541,8 @@ SECTIONS: dict[str, Section] = {
     "grasp-cost": Section(single(grasp_cost)),
     "sensor-cost": Section(sensor_cost, ("stereo",)),
     "depth-filter-cost": Section(single(depth_filter_cost)),
-    "cells": Section(judge_cells, tuple(f"{detector}.{cell}" for detector in ("rectangle", "haf", "agile")
-                                        for cell in ("ideal", "stereo", "stereo-calibration"))),
+    "cells": Section(judge_cells, ("rectangle.ideal", "haf.ideal", "haf.stereo", "haf.stereo-calibration", "agile.ideal",
+                                   "agile.stereo", "agile.stereo-calibration")),
     "heldout": Section(judge_cells, ("agile.ideal", "agile.calibration3", "agile.calibration5", "agile.stereo")),
     "segmentation-held-out": Section(segmentation_eval, ("ideal", "stereo")),
     "dataset-speed": Section(single(dataset_speed)),
