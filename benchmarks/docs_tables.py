@@ -480,9 +480,10 @@ CELLS = {"ideal": "ideal", "stereo": "stereo sensor",
          "calibration5": "told 5 mm / 1.0° off, pose_uncertainty to match"}
 
 
-def judge_cells(runs: Runs) -> str:
+def judge_cells(runs: Runs, resolution: str = "320×240") -> str:
     """The judge across cells: each policy's first attempt per object in each cell (run DETECTOR.CELL),
-    scenario by scenario, and what share of its ideal-cell rate each other cell keeps."""
+    scenario by scenario, and what share of its ideal-cell rate each other cell keeps.  ``resolution``:
+    the frames' (the report does not record it; the commands under the table do)."""
     from grasp_daemon.sim.benchmark import BenchmarkReport
 
     reports = {run: [BenchmarkReport.model_validate(r) for r in (figures if isinstance(figures, list) else [figures])]
@@ -507,7 +508,7 @@ def judge_cells(runs: Runs) -> str:
                     text += f"; {percent(report.first_attempt_success_rate / ideal.first_attempt_success_rate, 0)} of ideal"
                 row.append(text)
             rows.append(row)
-    header = [f"scenario ({first.scenes} scenes, seed {first.seed}, {first.objects})", "policy",
+    header = [f"scenario ({first.scenes} scenes, seed {first.seed}, {first.objects}, {resolution})", "policy",
               *(f"{CELLS.get(cell, cell)}: first attempt [95 % CI]" for cell in cells)]
     ranking = {cell: [r.latency_ms["ranking"].p50 for run, rs in reports.items() if run.endswith(f".{cell}")
                       for r in rs if "ranking" in r.latency_ms] for cell in cells}
@@ -543,6 +544,7 @@ SECTIONS: dict[str, Section] = {
     "depth-filter-cost": Section(single(depth_filter_cost)),
     "cells": Section(judge_cells, ("rectangle.ideal", "haf.ideal", "haf.stereo", "haf.stereo-calibration", "agile.ideal",
                                    "agile.stereo", "agile.stereo-calibration")),
+    "cells640": Section(lambda runs: judge_cells(runs, "640×480"), ("agile.ideal", "agile.stereo")),
     "heldout": Section(judge_cells, ("agile.ideal", "agile.calibration3", "agile.calibration5", "agile.stereo")),
     "segmentation-held-out": Section(segmentation_eval, ("ideal", "stereo")),
     "dataset-speed": Section(single(dataset_speed)),
