@@ -544,7 +544,7 @@ SECTIONS: dict[str, Section] = {
     "depth-filter-cost": Section(single(depth_filter_cost)),
     "cells": Section(judge_cells, ("rectangle.ideal", "haf.ideal", "haf.stereo", "haf.stereo-calibration", "agile.ideal",
                                    "agile.stereo", "agile.stereo-calibration")),
-    "cells640": Section(lambda runs: judge_cells(runs, "640×480"), ("agile.ideal", "agile.stereo")),
+    "cells640": Section(lambda runs: judge_cells(runs, "640×480"), ("haf.ideal", "haf.stereo", "agile.ideal", "agile.stereo")),
     "heldout": Section(judge_cells, ("agile.ideal", "agile.calibration3", "agile.calibration5", "agile.stereo")),
     "segmentation-held-out": Section(segmentation_eval, ("ideal", "stereo")),
     "dataset-speed": Section(single(dataset_speed)),
