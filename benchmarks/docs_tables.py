@@ -546,6 +546,7 @@ SECTIONS: dict[str, Section] = {
                                    "agile.stereo", "agile.stereo-calibration")),
     "cells640": Section(lambda runs: judge_cells(runs, "640×480"), ("haf.ideal", "haf.stereo", "agile.ideal", "agile.stereo")),
     "heldout": Section(judge_cells, ("agile.ideal", "agile.calibration3", "agile.calibration5", "agile.stereo")),
+    "heldout640": Section(lambda runs: judge_cells(runs, "640×480"), ("agile.ideal", "agile.stereo")),
     "segmentation-held-out": Section(segmentation_eval, ("ideal", "stereo")),
     "dataset-speed": Section(single(dataset_speed)),
     "gate-fuzz": Section(gate_fuzz, ("seed0", "seed1")),
