@@ -22,7 +22,7 @@ def rank_robustly(poses: list[GraspPose], inputs: DetectionInput, settings: Robu
     exact = uncertainty.translation_m == 0 and uncertainty.rotation_deg == 0
     # A cell that knows its calibration has one hand to check: where the grasp was seen.
     rotations, translations = perturbations(uncertainty, 1 if exact else settings.samples)
-    camera = np.asarray(inputs.frame.header.camera_to_base, dtype=np.float64).reshape(4, 4)[:3, 3]
+    camera = inputs.frame.camera_to_base[:3, 3]
     segmentation = inputs.segmentation
     segments = {segment.segment_id: segment for segment in segmentation.segments}
     ranked = []

@@ -52,7 +52,7 @@ from pydantic import BaseModel
 from tqdm import tqdm
 
 from grasp_daemon.config import DaemonConfig, resolve
-from grasp_daemon.pipeline import Pipeline
+from grasp_daemon.pipeline import TIMED_STAGES, Pipeline
 from grasp_daemon.plugins import make_plugin_manager, registered_stages
 from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.camera import frame_payload
@@ -63,8 +63,7 @@ from grasp_daemon.sim.scene import CameraSpec, TabletopScene, object_category, p
 from grasp_daemon.sim.sensors import DEFAULT_SENSOR, SENSORS, command_sensor, frame_rng
 from grasp_daemon.types import ExecutionResult, GraspPose, PipelineResult, SceneObject, StageLatency
 
-LATENCY_STAGES = ("depth_filter", "background", "segmentation", "classifier", "detector", "filter", "ranking", "executor",
-                  "total")
+LATENCY_STAGES = (*TIMED_STAGES, "total")
 DEFAULT_SCENES = 100  # a rate over ~300 objects is about ±5 points
 GRASPABLE = "graspable"  # the reference ceiling's name in comparisons
 DOCS_BEGIN, DOCS_END = "<!-- judge:begin -->", "<!-- judge:end -->"
