@@ -133,3 +133,23 @@ class FakeStaticBroadcaster:
     def close(self) -> None:
         self.publisher.undeclare()
         self.node.close()
+
+
+def answer(running, frame: Frame, timeout: float = 10) -> dict:
+    """The grasp message of the frame (ROS 2 frames are known by their stamp, the daemon numbers them)."""
+    return running.grasps.next(timeout, where=lambda m: m["stamp_ns"] == frame.header.stamp_ns)
+
+
+def learn_background(running, camera, background: Frame) -> None:
+    """Send the empty table until it is answered, like a driver's stream: the first samples after the
+    subscriptions match can be lost, or the CameraInfo can come after the images."""
+    for _ in range(10):
+        camera.send(background)
+        try:
+            assert answer(running, background, timeout=1)["poses"] == []
+            break
+        except AssertionError:
+            continue
+    else:
+        raise AssertionError("the background frame was never answered")
+    running.errors.drain()

@@ -7,24 +7,18 @@ from __future__ import annotations
 
 import json
 import math
-import queue
 import shlex
-import threading
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from conftest import free_port
 from grasp_daemon.cli import main
-from grasp_daemon.config import ZenohSettings
-from grasp_daemon.protocol import decode_frame
 from grasp_daemon.sim.benchmark import BenchmarkReport, comparison_markdown, format_table, with_ceiling
-from grasp_daemon.sim.camera import run_sim_camera
 from grasp_daemon.sim.cell_error import CellError, as_told
 from grasp_daemon.sim.dataset import GRASPS_FOLDER, DatasetSpec, generate, read_dataset_record
 from grasp_daemon.sim.scene import CameraSpec, SceneSpec, TabletopScene
-from grasp_daemon.transport import open_session
+from test_sensor_option import sim_camera_frames
 
 SMALL_CAMERA = CameraSpec(width=160, height=120)
 
@@ -118,23 +112,11 @@ def test_the_report_names_the_pose_uncertainty_the_daemon_was_configured_for(tmp
 
 
 def test_sim_camera_headers_carry_the_told_calibration():
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     spec = SceneSpec.from_object_spec("random:0-399", 1, 4, camera=SMALL_CAMERA)
     error = CellError(translation_mm=3, rotation_deg=0.5, focal_percent=1)
     with TabletopScene(spec) as scene:
         expected = error.told(scene.render(), spec.seed)
-    received: queue.SimpleQueue = queue.SimpleQueue()
-    listener = open_session(ZenohSettings(mode="peer", listen=[endpoint]))
-    try:
-        listener.declare_subscriber("test/rgbd", received.put)
-        camera = threading.Thread(target=run_sim_camera, kwargs=dict(
-            zenoh_settings=ZenohSettings(mode="peer", connect=[endpoint]), key="test/rgbd", spec=spec, frames=1,
-            rate_hz=20.0, background_frames=1, wait_for_subscriber_s=10.0, cell_error=error))
-        camera.start()
-        frames = [decode_frame(received.get(timeout=20).payload.to_bytes()) for _ in range(2)]
-        camera.join(timeout=10)
-    finally:
-        listener.close()
+    frames = sim_camera_frames(spec, cell_error=error)
     for frame in frames:  # the background frame too: it is the same miscalibrated camera
         np.testing.assert_allclose(frame.camera_to_base, expected.camera_to_base, atol=1e-12)
         assert frame.header.intrinsics == expected.intrinsics

@@ -259,13 +259,11 @@ def test_filter_on_still_finds_the_box_and_times_itself():
 
 @pytest.fixture(scope="module")
 def box_scene():
-    """A 12 cm box on the table, seen straight down from 0.6 m (as tests/test_sensors.py)."""
-    from grasp_daemon.sim.scene import ObjectSpec, SceneSpec, TabletopScene
-    from test_sensors import BOX_HEIGHT, STEREO_SMALL, looking_down
+    """tests/test_sensors.py's 12 cm box on the table, seen straight down from 0.6 m."""
+    from grasp_daemon.sim.scene import TabletopScene
+    from test_sensors import box_scene_spec
 
-    spec = SceneSpec(seed=1, objects=(ObjectSpec(urdf="cube.urdf", scale=BOX_HEIGHT),), placement_half_extent=(0.05, 0.05),
-                     camera=looking_down(0.6, STEREO_SMALL))
-    with TabletopScene(spec) as scene:
+    with TabletopScene(box_scene_spec()) as scene:
         yield scene
 
 

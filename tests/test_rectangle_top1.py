@@ -53,16 +53,20 @@ def test_the_grid_covers_every_cell_of_a_box_at_every_angle_with_fitted_openings
     assert len(thinned.width) == 5
 
 
-@pytest.fixture(scope="module")
-def generated(tmp_path_factory):
+def generate_dataset(data, objects: str, scenes: int, seed: int):
+    """``grasp-daemon dataset generate`` of top-down grasps, 16 per object, at 320x240, into ``data``."""
     from grasp_daemon.cli import main
 
-    data = tmp_path_factory.mktemp("top1") / "data"
-    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", "standing:0-39", "--scenes", "2",
-                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", "3",
+    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", objects, "--scenes", str(scenes),
+                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", str(seed),
                                        "--width", "320", "--height", "240", "--out", str(data)])
     assert result.exit_code == 0, result.output
     return data
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    return generate_dataset(tmp_path_factory.mktemp("top1") / "data", "standing:0-39", 2, 3)
 
 
 @pytest.mark.sim
@@ -137,14 +141,7 @@ def test_the_selection_chooses_among_the_commands_setting_the_grid_and_the_ablat
 @pytest.fixture(scope="module")
 def objects(tmp_path_factory):
     """12 single-object scenes: enough objects for an object-wise test part and 3 training folds."""
-    from grasp_daemon.cli import main
-
-    data = tmp_path_factory.mktemp("select") / "data"
-    result = CliRunner().invoke(main, ["dataset", "generate", "--objects", "random:0-399,standing:0-39", "--scenes", "12",
-                                       "--grasps-per-object", "16", "--top-down-share", "1", "--seed", "5",
-                                       "--width", "320", "--height", "240", "--out", str(data)])
-    assert result.exit_code == 0, result.output
-    return data
+    return generate_dataset(tmp_path_factory.mktemp("select") / "data", "random:0-399,standing:0-39", 12, 5)
 
 
 def _evaluate_watching_the_selection(data, monkeypatch, scramble_test_part: bool) -> tuple[dict, set[int], set[int]]:

@@ -10,7 +10,7 @@ import pytest
 from grasp_daemon.protocol import FrameError
 from grasp_daemon.ros2.discovery import SUBSCRIPTION, parse_token
 from grasp_daemon.ros2.input import Ros2FramePair, Ros2InputSettings, image_pixels
-from ros2_camera import JAZZY, TOPICS, FakeRos2Camera, camera_info_cdr, image_cdr
+from ros2_camera import JAZZY, TOPICS, FakeRos2Camera, answer, camera_info_cdr, image_cdr, learn_background
 from synthetic import SMALL_BOX, TALL_BOX, render
 
 SCENE = [SMALL_BOX, TALL_BOX]
@@ -22,23 +22,8 @@ def ros2_input_daemon(start_daemon, **ros2_input):
                                                      **ros2_input})
     camera = FakeRos2Camera(running.session)
     camera.wait_matched()
-    # Like a driver's stream, the empty table is sent until answered: the first samples after the
-    # subscriptions match can be lost, or the CameraInfo can come after the images.
-    background = render(frame_id=0, background=True)
-    for _ in range(10):
-        camera.send(background)
-        try:
-            assert answer(running, background, timeout=1)["poses"] == []
-            break
-        except AssertionError:
-            continue
-    running.errors.drain()
+    learn_background(running, camera, render(frame_id=0, background=True))
     return running, camera
-
-
-def answer(running, frame, timeout: float = 10) -> dict:
-    """The grasp message of the frame (ROS 2 frames are known by their stamp, the daemon numbers them)."""
-    return running.grasps.next(timeout, where=lambda m: m["stamp_ns"] == frame.header.stamp_ns)
 
 
 def positions(message: dict) -> list[list[float]]:

@@ -11,7 +11,7 @@ from grasp_daemon.config import ConfigError, ZenohSettings, load_config
 from grasp_daemon.protocol import FrameError
 from grasp_daemon.ros2.tf import StaticTransforms, TfSettings, TransformTree, transform_matrix
 from grasp_daemon.transport import open_session
-from ros2_camera import FakeRos2Camera, FakeStaticBroadcaster, tf_message_cdr, transform_stamped
+from ros2_camera import FakeRos2Camera, FakeStaticBroadcaster, answer, learn_background, tf_message_cdr, transform_stamped
 from synthetic import SMALL_BOX, TABLE_HEIGHT, TALL_BOX, render
 
 SCENE = [SMALL_BOX, TALL_BOX]
@@ -33,25 +33,6 @@ def two_hops() -> list:
     base_to_link = camera_to_base @ np.linalg.inv(LINK_TO_OPTICAL)
     return [stamped("base_link", "camera_link", base_to_link),
             stamped("camera_link", "camera_color_optical_frame", LINK_TO_OPTICAL)]
-
-
-def answer(running, frame, timeout: float = 10) -> dict:
-    return running.grasps.next(timeout, where=lambda m: m["stamp_ns"] == frame.header.stamp_ns)
-
-
-def learn_background(running, camera) -> None:
-    """Send the empty table until it is answered (the first samples after matching can be lost)."""
-    background = render(frame_id=0, background=True)
-    for _ in range(10):
-        camera.send(background)
-        try:
-            assert answer(running, background, timeout=1)["poses"] == []
-            break
-        except AssertionError:
-            continue
-    else:
-        raise AssertionError("the background frame was never answered")
-    running.errors.drain()
 
 
 def poses_of(running, camera, frame_id: int) -> list[dict]:
@@ -85,14 +66,14 @@ def test_a_latched_two_hop_chain_places_the_camera_like_the_literal_camera_to_ba
                                                          "background_frames": 1})
         literal_camera = FakeRos2Camera(literal.session)
         literal_camera.wait_matched()
-        learn_background(literal, literal_camera)
+        learn_background(literal, literal_camera, render(frame_id=0, background=True))
         expected = poses_of(literal, literal_camera, 1)
 
         running = start_daemon(connect=[broadcaster_endpoint], input="ros2",
                                ros2_input={"tf": TF, "background_frames": 1})
         camera = FakeRos2Camera(running.session)
         camera.wait_matched()
-        learn_background(running, camera)
+        learn_background(running, camera, render(frame_id=0, background=True))
         got = poses_of(running, camera, 1)
         assert_same_poses(got, expected)
         assert_on_the_boxes(got)
@@ -132,7 +113,7 @@ def test_frames_are_refused_naming_the_missing_frames_until_the_chain_is_complet
     # A static broadcaster re-sends all its transforms; the cache (depth 1) keeps the complete message.
     broadcaster.send([link_to_optical, base_to_link])
     running.errors.drain()
-    learn_background(running, camera)  # the first converted pair is the background frame
+    learn_background(running, camera, render(frame_id=0, background=True))  # the first converted pair is the background frame
     got = poses_of(running, camera, 1)
     assert_on_the_boxes(got)
     broadcaster.close()

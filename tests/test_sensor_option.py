@@ -84,8 +84,9 @@ def test_benchmark_frames_go_through_the_sensor_and_the_report_names_it(tmp_path
     assert joined[0].graspable_rate == joined[1].graspable_rate == 1.0
 
 
-def sim_camera_frames(spec: SceneSpec, sensor: str) -> list:
-    """The background frame and one scene frame the simulated camera publishes (float depth, unquantised)."""
+def sim_camera_frames(spec: SceneSpec, **camera_options) -> list:
+    """The background frame and one scene frame the simulated camera publishes (float depth, unquantised),
+    ``camera_options`` passed on to ``run_sim_camera`` (``sensor``, ``cell_error``)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     received: queue.SimpleQueue = queue.SimpleQueue()
     listener = open_session(ZenohSettings(mode="peer", listen=[endpoint]))
@@ -93,7 +94,7 @@ def sim_camera_frames(spec: SceneSpec, sensor: str) -> list:
         listener.declare_subscriber("test/rgbd", received.put)
         camera = threading.Thread(target=run_sim_camera, kwargs=dict(
             zenoh_settings=ZenohSettings(mode="peer", connect=[endpoint]), key="test/rgbd", spec=spec, frames=1,
-            rate_hz=20.0, background_frames=1, wait_for_subscriber_s=10.0, depth_encoding="32FC1", sensor=sensor))
+            rate_hz=20.0, background_frames=1, wait_for_subscriber_s=10.0, depth_encoding="32FC1", **camera_options))
         camera.start()
         frames = [decode_frame(received.get(timeout=20).payload.to_bytes()) for _ in range(2)]
         camera.join(timeout=10)
@@ -108,13 +109,13 @@ def test_sim_camera_frames_through_kinect_are_its_seeded_renders_and_ideal_ones_
         exact, exact_background = scene.render(), scene.render_background()
         kinect = scene.render(KinectSpec(), frame_rng(spec.seed, 1))
         kinect_background = scene.render_background(KinectSpec(), frame_rng(spec.seed, 0))
-    background, frame = sim_camera_frames(spec, "kinect")
+    background, frame = sim_camera_frames(spec, sensor="kinect")
     np.testing.assert_array_equal(frame.depth, kinect.depth)
     np.testing.assert_array_equal(background.depth, kinect_background.depth)
     missing = frame.depth == 0
     assert 0 < missing.sum() < 0.1 * missing.size and not np.array_equal(frame.depth, exact.depth)
     assert np.median(np.abs(frame.depth - exact.depth)[~missing]) < 0.005  # noise of millimetres, not another scene
-    ideal_background, ideal_frame = sim_camera_frames(spec, "ideal")
+    ideal_background, ideal_frame = sim_camera_frames(spec, sensor="ideal")
     np.testing.assert_array_equal(ideal_frame.depth, exact.depth)
     np.testing.assert_array_equal(ideal_frame.color, exact.color)
     np.testing.assert_array_equal(ideal_background.depth, exact_background.depth)

@@ -18,12 +18,15 @@ def looking_down(distance_m: float, optics: Optics = SMALL) -> CameraSpec:
                       up=(1.0, 0.0, 0.0), **optics.model_dump())
 
 
+def box_scene_spec() -> SceneSpec:
+    """A 12 cm box on the table, seen straight down from 0.6 m."""
+    return SceneSpec(seed=1, objects=(ObjectSpec(urdf="cube.urdf", scale=BOX_HEIGHT),), placement_half_extent=(0.05, 0.05),
+                     camera=looking_down(0.6, STEREO_SMALL))
+
+
 @pytest.fixture(scope="module")
 def box_scene():
-    """A 12 cm box on the table, seen straight down from 0.6 m."""
-    spec = SceneSpec(seed=1, objects=(ObjectSpec(urdf="cube.urdf", scale=BOX_HEIGHT),), placement_half_extent=(0.05, 0.05),
-                     camera=looking_down(0.6, STEREO_SMALL))
-    with TabletopScene(spec) as scene:
+    with TabletopScene(box_scene_spec()) as scene:
         yield scene
 
 
